@@ -1,0 +1,317 @@
+//! The `crease` command line: argument parsing and one function per subcommand.
+
+use std::path::PathBuf;
+
+use clap::{Args, Parser, Subcommand};
+use serde_json::json;
+use thiserror::Error;
+
+use crate::cloud::NonFinitePolicy;
+use crate::eval;
+use crate::io::{self, BinLayout, IoError, ReadOptions, WriteOptions};
+use crate::mesh::{MeshError, MeshIndex};
+use crate::pipeline::{self, PipelineError};
+use crate::progress::Progress;
+use crate::sampling::{self, SampleMethod};
+use crate::spatial::{delta, KdTree};
+
+/// Errors reported by the CLI, each mapped to an exit code.
+#[derive(Debug, Error)]
+pub enum CliError {
+    /// Bad input file.
+    #[error(transparent)]
+    Io(#[from] IoError),
+    /// Bad reference mesh.
+    #[error("{path}: {source}")]
+    Mesh { path: PathBuf, source: MeshError },
+    /// Bad arguments.
+    #[error("{0}")]
+    Usage(String),
+    /// A stage failed.
+    #[error(transparent)]
+    Stage(#[from] PipelineError),
+}
+
+impl CliError {
+    /// Exit code: 2 for bad input or usage, 1 for failures inside a stage.
+    pub fn exit_code(&self) -> i32 {
+        match self {
+            CliError::Stage(_) => 1,
+            _ => 2,
+        }
+    }
+}
+
+/// Fine-feature recovery for scanned point clouds.
+#[derive(Debug, Parser)]
+#[command(name = "crease", version, about)]
+pub struct Cli {
+    /// Worker threads (default: all cores). Results do not depend on it.
+    #[arg(long, global = true)]
+    pub threads: Option<usize>,
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// Options for reading input clouds.
+#[derive(Debug, Args, Clone)]
+pub struct InputArgs {
+    /// Record layout of .bin input.
+    #[arg(long, value_enum, default_value_t = BinLayout::Xyz)]
+    pub layout: BinLayout,
+    /// Drop points with NaN/inf coordinates instead of failing.
+    #[arg(long)]
+    pub drop_non_finite: bool,
+}
+
+impl InputArgs {
+    fn read_options(&self) -> ReadOptions {
+        ReadOptions {
+            layout: self.layout,
+            non_finite: if self.drop_non_finite {
+                NonFinitePolicy::Drop
+            } else {
+                NonFinitePolicy::Error
+            },
+        }
+    }
+}
+
+/// Subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Print point count, attributes, bounding box and δ.
+    Info {
+        /// Input cloud (.ply, .bin, .xyz) or mesh.
+        input: PathBuf,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+        #[command(flatten)]
+        read: InputArgs,
+    },
+    /// Convert between cloud formats (chosen by extension).
+    Convert {
+        /// Input cloud.
+        input: PathBuf,
+        /// Output cloud.
+        output: PathBuf,
+        /// Write ASCII PLY.
+        #[arg(long)]
+        ascii: bool,
+        #[command(flatten)]
+        read: InputArgs,
+        /// Record layout of .bin output (default: the input layout).
+        #[arg(long, value_enum)]
+        out_layout: Option<BinLayout>,
+    },
+    /// Compute oriented PCA normals.
+    Normals {
+        /// Input cloud.
+        input: PathBuf,
+        /// Output cloud.
+        #[arg(short, long)]
+        output: PathBuf,
+        /// Neighbours per normal.
+        #[arg(long, default_value_t = crate::normals::DEFAULT_K)]
+        k: usize,
+        /// Write ASCII PLY.
+        #[arg(long)]
+        ascii: bool,
+        #[command(flatten)]
+        read: InputArgs,
+    },
+    /// Sample points with normals on a mesh.
+    Sample {
+        /// Input mesh (.obj, .off, .stl, .ply with faces).
+        mesh: PathBuf,
+        /// Output cloud.
+        #[arg(short, long)]
+        output: PathBuf,
+        /// Number of points.
+        #[arg(long)]
+        points: usize,
+        /// Gaussian noise along the normals, sigma in δ of the clean samples.
+        #[arg(long, default_value_t = 0.0)]
+        noise: f32,
+        /// Random seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Sampling method.
+        #[arg(long, value_enum, default_value_t = SampleMethod::Uniform)]
+        method: SampleMethod,
+        /// Write ASCII PLY.
+        #[arg(long)]
+        ascii: bool,
+    },
+    /// D2M, Hausdorff and Chamfer distance against a reference mesh (§6.2).
+    Eval {
+        /// Points (cloud) or mesh to evaluate.
+        points: PathBuf,
+        /// Reference mesh.
+        #[arg(long)]
+        reference: PathBuf,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+        /// Seed for subsampling and surface samples.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        #[command(flatten)]
+        read: InputArgs,
+    },
+}
+
+/// Runs a parsed command line.
+pub fn run(cli: Cli) -> Result<(), CliError> {
+    if let Some(t) = cli.threads {
+        if t == 0 {
+            return Err(CliError::Usage("--threads must be at least 1".into()));
+        }
+        // Fails only if a pool already exists, in which case that pool is used.
+        let _ = rayon::ThreadPoolBuilder::new()
+            .num_threads(t)
+            .build_global();
+    }
+    let progress = Progress::terminal();
+    match cli.command {
+        Command::Info { input, json, read } => {
+            let cloud = io::read_cloud(&input, &read.read_options())?;
+            let tree = KdTree::new(&cloud.positions);
+            let d = delta(&cloud.positions, &tree);
+            let (lo, hi) = cloud.bbox().unwrap_or_default();
+            let mut attrs: Vec<String> = Vec::new();
+            if cloud.normals.is_some() {
+                attrs.extend(["nx", "ny", "nz"].map(String::from));
+            }
+            attrs.extend(cloud.attributes.iter().map(|a| a.name.clone()));
+            if json {
+                let v = json!({
+                    "points": cloud.len(),
+                    "attributes": attrs,
+                    "normals": cloud.normals.is_some(),
+                    "bbox": {"min": lo.to_array(), "max": hi.to_array()},
+                    "delta": d,
+                });
+                println!("{v}");
+            } else {
+                println!("file:       {}", input.display());
+                println!("points:     {}", cloud.len());
+                println!(
+                    "attributes: {}",
+                    if attrs.is_empty() {
+                        "(none)".into()
+                    } else {
+                        attrs.join(" ")
+                    }
+                );
+                println!("bbox:       {:?} .. {:?}", lo.to_array(), hi.to_array());
+                println!("delta:      {d}");
+            }
+        }
+        Command::Convert {
+            input,
+            output,
+            ascii,
+            read,
+            out_layout,
+        } => {
+            let cloud = io::read_cloud(&input, &read.read_options())?;
+            let opts = WriteOptions {
+                ascii,
+                layout: out_layout.unwrap_or(read.layout),
+            };
+            io::write_cloud(&output, &cloud, &opts)?;
+        }
+        Command::Normals {
+            input,
+            output,
+            k,
+            ascii,
+            read,
+        } => {
+            let mut cloud = io::read_cloud(&input, &read.read_options())?;
+            pipeline::compute_normals(&mut cloud, k, &progress)?;
+            io::write_cloud(
+                &output,
+                &cloud,
+                &WriteOptions {
+                    ascii,
+                    ..Default::default()
+                },
+            )?;
+        }
+        Command::Sample {
+            mesh,
+            output,
+            points,
+            noise,
+            seed,
+            method,
+            ascii,
+        } => {
+            if points == 0 || points > 100_000_000 {
+                return Err(CliError::Usage(format!(
+                    "--points {points}: use 1 to 100000000"
+                )));
+            }
+            if !(0.0..=100.0).contains(&noise) {
+                return Err(CliError::Usage(format!(
+                    "--noise {noise}: use 0 to 100 (in δ)"
+                )));
+            }
+            let m = io::read_mesh(&mesh)?;
+            let mut cloud = match method {
+                SampleMethod::Uniform => sampling::sample_uniform(&m, points, seed),
+                SampleMethod::Poisson => sampling::sample_poisson(&m, points, seed),
+            };
+            if noise > 0.0 {
+                let d = delta(&cloud.positions, &KdTree::new(&cloud.positions));
+                sampling::add_normal_noise(&mut cloud, noise * d, seed);
+            }
+            io::write_cloud(
+                &output,
+                &cloud,
+                &WriteOptions {
+                    ascii,
+                    ..Default::default()
+                },
+            )?;
+        }
+        Command::Eval {
+            points,
+            reference,
+            json,
+            seed,
+            read,
+        } => {
+            let m = io::read_mesh(&reference)?;
+            let idx = MeshIndex::new(m).map_err(|source| CliError::Mesh {
+                path: reference.clone(),
+                source,
+            })?;
+            let report = if io::is_mesh_file(&points) {
+                let pm = io::read_mesh(&points)?;
+                let samples =
+                    sampling::sample_uniform(&pm, idx.mesh().vertices.len(), seed ^ 0x5a).positions;
+                eval::evaluate_samples(&pm.vertices, &samples, &idx, seed)
+            } else {
+                let c = io::read_cloud(&points, &read.read_options())?;
+                eval::evaluate(&c.positions, &idx, seed)
+            };
+            if json {
+                println!("{}", serde_json::to_string(&report).unwrap_or_default());
+            } else {
+                let d = report.d2m;
+                println!(
+                    "D2M  min {:.6e}  max {:.6e}  mean {:.6e}  std {:.6e}",
+                    d.min, d.max, d.mean, d.std
+                );
+                println!("HD   {:.6e}", report.hd);
+                println!("CD   {:.6e}", report.cd);
+                println!("N    {}", report.n_samples);
+            }
+        }
+    }
+    Ok(())
+}

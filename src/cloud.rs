@@ -1,0 +1,248 @@
+//! Point cloud type: positions and normals as separate arrays plus named per-point columns.
+
+use glam::Vec3;
+use thiserror::Error;
+
+/// Errors from building or validating a point cloud.
+#[derive(Debug, Error, PartialEq)]
+pub enum CloudError {
+    /// A coordinate is NaN or infinite.
+    #[error("point {index} has a non-finite coordinate; remove it or pass --drop-non-finite")]
+    NonFinite { index: usize },
+    /// A column's length does not match the number of points.
+    #[error("attribute '{name}' has {got} values for {expected} points")]
+    LengthMismatch {
+        name: String,
+        expected: usize,
+        got: usize,
+    },
+    /// The cloud has no points.
+    #[error("the cloud has no points; check that the file holds vertex data")]
+    Empty,
+}
+
+/// The values of one per-point attribute column.
+#[derive(Debug, Clone, PartialEq)]
+pub enum AttrData {
+    /// 32-bit float values (e.g. `sharpness`).
+    F32(Vec<f32>),
+    /// 32-bit unsigned values (e.g. `patch`, `edge`).
+    U32(Vec<u32>),
+}
+
+impl AttrData {
+    /// Number of values in the column.
+    pub fn len(&self) -> usize {
+        match self {
+            AttrData::F32(v) => v.len(),
+            AttrData::U32(v) => v.len(),
+        }
+    }
+    /// True when the column has no values.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+    /// The value at `i` as f32.
+    pub fn get_f32(&self, i: usize) -> f32 {
+        match self {
+            AttrData::F32(v) => v[i],
+            AttrData::U32(v) => v[i] as f32,
+        }
+    }
+    fn retain(&mut self, keep: &[bool]) {
+        match self {
+            AttrData::F32(v) => retain_mask(v, keep),
+            AttrData::U32(v) => retain_mask(v, keep),
+        }
+    }
+}
+
+/// A named per-point column.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Attribute {
+    /// Column name as written to PLY.
+    pub name: String,
+    /// Column values, one per point.
+    pub data: AttrData,
+}
+
+/// What to do with points that have NaN or infinite coordinates.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum NonFinitePolicy {
+    /// Fail with [`CloudError::NonFinite`].
+    #[default]
+    Error,
+    /// Drop such points and report how many were dropped.
+    Drop,
+}
+
+/// A point cloud: positions, optional unit normals and named attribute columns.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct PointCloud {
+    /// Point positions in input units.
+    pub positions: Vec<Vec3>,
+    /// Unit normals, one per point, when known.
+    pub normals: Option<Vec<Vec3>>,
+    /// Extra per-point columns in insertion order.
+    pub attributes: Vec<Attribute>,
+}
+
+impl PointCloud {
+    /// A cloud from positions only.
+    pub fn from_positions(positions: Vec<Vec3>) -> Self {
+        Self {
+            positions,
+            normals: None,
+            attributes: Vec::new(),
+        }
+    }
+
+    /// Number of points.
+    pub fn len(&self) -> usize {
+        self.positions.len()
+    }
+
+    /// True when the cloud has no points.
+    pub fn is_empty(&self) -> bool {
+        self.positions.is_empty()
+    }
+
+    /// The column called `name`, if present.
+    pub fn attribute(&self, name: &str) -> Option<&AttrData> {
+        self.attributes
+            .iter()
+            .find(|a| a.name == name)
+            .map(|a| &a.data)
+    }
+
+    /// The f32 column called `name`, if present and of that type.
+    pub fn attribute_f32(&self, name: &str) -> Option<&[f32]> {
+        match self.attribute(name) {
+            Some(AttrData::F32(v)) => Some(v),
+            _ => None,
+        }
+    }
+
+    /// Adds or replaces a column; its length must equal the number of points.
+    pub fn set_attribute(&mut self, name: &str, data: AttrData) -> Result<(), CloudError> {
+        if data.len() != self.len() {
+            return Err(CloudError::LengthMismatch {
+                name: name.to_string(),
+                expected: self.len(),
+                got: data.len(),
+            });
+        }
+        if let Some(a) = self.attributes.iter_mut().find(|a| a.name == name) {
+            a.data = data;
+        } else {
+            self.attributes.push(Attribute {
+                name: name.to_string(),
+                data,
+            });
+        }
+        Ok(())
+    }
+
+    /// Axis-aligned bounding box `(min, max)`; `None` when empty.
+    pub fn bbox(&self) -> Option<(Vec3, Vec3)> {
+        bbox(&self.positions)
+    }
+
+    /// Checks column lengths and coordinates, renormalises normals, and applies `policy` to
+    /// non-finite points. Returns the number of points dropped.
+    pub fn validate(&mut self, policy: NonFinitePolicy) -> Result<usize, CloudError> {
+        let n = self.len();
+        if let Some(nrm) = &self.normals {
+            if nrm.len() != n {
+                return Err(CloudError::LengthMismatch {
+                    name: "normals".into(),
+                    expected: n,
+                    got: nrm.len(),
+                });
+            }
+        }
+        for a in &self.attributes {
+            if a.data.len() != n {
+                return Err(CloudError::LengthMismatch {
+                    name: a.name.clone(),
+                    expected: n,
+                    got: a.data.len(),
+                });
+            }
+        }
+        let keep: Vec<bool> = self.positions.iter().map(|p| p.is_finite()).collect();
+        let bad = keep.iter().filter(|k| !**k).count();
+        if bad > 0 {
+            match policy {
+                NonFinitePolicy::Error => {
+                    let index = keep.iter().position(|k| !*k).unwrap_or(0);
+                    return Err(CloudError::NonFinite { index });
+                }
+                NonFinitePolicy::Drop => {
+                    retain_mask(&mut self.positions, &keep);
+                    if let Some(nrm) = &mut self.normals {
+                        retain_mask(nrm, &keep);
+                    }
+                    for a in &mut self.attributes {
+                        a.data.retain(&keep);
+                    }
+                }
+            }
+        }
+        if let Some(nrm) = &mut self.normals {
+            for v in nrm.iter_mut() {
+                // A zero or broken normal carries no orientation; keep it as zero.
+                *v = v.try_normalize().unwrap_or(Vec3::ZERO);
+            }
+        }
+        Ok(bad)
+    }
+}
+
+/// Axis-aligned bounding box of `points`; `None` when empty.
+pub fn bbox(points: &[Vec3]) -> Option<(Vec3, Vec3)> {
+    let first = *points.first()?;
+    Some(
+        points
+            .iter()
+            .fold((first, first), |(lo, hi), p| (lo.min(*p), hi.max(*p))),
+    )
+}
+
+fn retain_mask<T>(v: &mut Vec<T>, keep: &[bool]) {
+    let mut i = 0;
+    v.retain(|_| {
+        let k = keep[i];
+        i += 1;
+        k
+    });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn drop_policy_removes_non_finite_rows_from_every_column() {
+        let mut c =
+            PointCloud::from_positions(vec![Vec3::ZERO, Vec3::new(f32::NAN, 0.0, 0.0), Vec3::ONE]);
+        c.normals = Some(vec![Vec3::Z * 2.0, Vec3::Z, Vec3::X * 3.0]);
+        c.set_attribute("s", AttrData::F32(vec![0.1, 0.2, 0.3]))
+            .unwrap();
+        assert_eq!(
+            c.clone().validate(NonFinitePolicy::Error),
+            Err(CloudError::NonFinite { index: 1 })
+        );
+        assert_eq!(c.validate(NonFinitePolicy::Drop), Ok(1));
+        assert_eq!(c.len(), 2);
+        assert_eq!(c.attribute_f32("s"), Some(&[0.1, 0.3][..]));
+        assert_eq!(c.normals.as_ref().unwrap()[1], Vec3::X);
+        assert_eq!(c.normals.as_ref().unwrap()[0], Vec3::Z);
+    }
+
+    #[test]
+    fn attribute_length_is_checked() {
+        let mut c = PointCloud::from_positions(vec![Vec3::ZERO; 3]);
+        assert!(c.set_attribute("patch", AttrData::U32(vec![1, 2])).is_err());
+    }
+}

@@ -1,0 +1,81 @@
+//! Headerless little-endian float32 records (`.bin`): xyz, xyzi or xyzn.
+
+use glam::Vec3;
+
+use super::BinLayout;
+use crate::cloud::{AttrData, PointCloud};
+
+/// Floats per record for `layout`.
+pub fn record_floats(layout: BinLayout) -> usize {
+    match layout {
+        BinLayout::Xyz => 3,
+        BinLayout::Xyzi => 4,
+        BinLayout::Xyzn => 6,
+    }
+}
+
+/// Parses `.bin` records; a size that is not a whole number of records is an error.
+pub fn parse(bytes: &[u8], layout: BinLayout) -> Result<PointCloud, String> {
+    let rec = record_floats(layout) * 4;
+    if !bytes.len().is_multiple_of(rec) {
+        return Err(format!(
+            "size {} bytes is not a whole number of {rec}-byte {layout:?} records; check --layout",
+            bytes.len()
+        ));
+    }
+    let n = bytes.len() / rec;
+    let f = |c: &[u8], i: usize| {
+        f32::from_le_bytes([c[4 * i], c[4 * i + 1], c[4 * i + 2], c[4 * i + 3]])
+    };
+    let mut cloud = PointCloud::from_positions(Vec::with_capacity(n));
+    let mut extra = Vec::with_capacity(if layout == BinLayout::Xyz { 0 } else { n });
+    for c in bytes.chunks_exact(rec) {
+        cloud.positions.push(Vec3::new(f(c, 0), f(c, 1), f(c, 2)));
+        match layout {
+            BinLayout::Xyz => {}
+            BinLayout::Xyzi => extra.push(Vec3::new(f(c, 3), 0.0, 0.0)),
+            BinLayout::Xyzn => extra.push(Vec3::new(f(c, 3), f(c, 4), f(c, 5))),
+        }
+    }
+    match layout {
+        BinLayout::Xyz => {}
+        BinLayout::Xyzi => {
+            let i = extra.iter().map(|v| v.x).collect();
+            cloud
+                .set_attribute("intensity", AttrData::F32(i))
+                .map_err(|e| e.to_string())?;
+        }
+        BinLayout::Xyzn => cloud.normals = Some(extra),
+    }
+    Ok(cloud)
+}
+
+/// Serialises `cloud` as `.bin` records in `layout`.
+pub fn to_bytes(cloud: &PointCloud, layout: BinLayout) -> Result<Vec<u8>, String> {
+    let mut out = Vec::with_capacity(cloud.len() * record_floats(layout) * 4);
+    let normals = match layout {
+        BinLayout::Xyzn => Some(cloud.normals.as_deref().ok_or(
+            "layout xyzn needs normals; compute them with `crease normals` or use --layout xyz",
+        )?),
+        _ => None,
+    };
+    let intensity = cloud.attribute("intensity");
+    for (i, p) in cloud.positions.iter().enumerate() {
+        for v in p.to_array() {
+            out.extend_from_slice(&v.to_le_bytes());
+        }
+        match layout {
+            BinLayout::Xyz => {}
+            BinLayout::Xyzi => {
+                let v = intensity.map_or(0.0, |a| a.get_f32(i));
+                out.extend_from_slice(&v.to_le_bytes());
+            }
+            BinLayout::Xyzn => {
+                for v in normals.map_or([0.0; 3], |n| n[i].to_array()) {
+                    out.extend_from_slice(&v.to_le_bytes());
+                }
+            }
+        }
+    }
+    Ok(out)
+}

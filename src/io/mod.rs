@@ -1,0 +1,243 @@
+//! Reading and writing point clouds and meshes, chosen by file extension.
+//!
+//! Parsers work on byte slices so that property tests and fuzzers can drive them directly;
+//! the path-level functions add the file name to every error.
+
+pub mod bin;
+pub mod obj;
+pub mod off;
+pub mod ply;
+pub mod stl;
+pub mod xyz;
+
+use std::path::{Path, PathBuf};
+
+use thiserror::Error;
+
+use crate::cloud::{CloudError, NonFinitePolicy, PointCloud};
+use crate::mesh::TriMesh;
+
+/// Errors from reading or writing files.
+#[derive(Debug, Error)]
+pub enum IoError {
+    /// The file could not be opened or read.
+    #[error("cannot read {path}: {source}")]
+    Read {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    /// The file could not be written.
+    #[error("cannot write {path}: {source}")]
+    Write {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    /// The contents do not follow the format.
+    #[error("{path}: {message}")]
+    Malformed { path: PathBuf, message: String },
+    /// The extension names no supported format.
+    #[error("{path}: unsupported extension; use {expected}")]
+    UnknownFormat {
+        path: PathBuf,
+        expected: &'static str,
+    },
+    /// The data read is not a valid cloud.
+    #[error("{path}: {source}")]
+    Cloud { path: PathBuf, source: CloudError },
+}
+
+impl IoError {
+    /// A stable kebab-case code for this error.
+    pub fn code(&self) -> &'static str {
+        match self {
+            IoError::Read { .. } => "file-unreadable",
+            IoError::Write { .. } => "file-unwritable",
+            IoError::Malformed { .. } => "malformed-input",
+            IoError::UnknownFormat { .. } => "unknown-format",
+            IoError::Cloud { .. } => "invalid-cloud",
+        }
+    }
+}
+
+/// Record layout of headerless `.bin` files.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum BinLayout {
+    /// x y z.
+    #[default]
+    Xyz,
+    /// x y z intensity (KITTI velodyne).
+    Xyzi,
+    /// x y z nx ny nz.
+    Xyzn,
+}
+
+/// Options for reading clouds.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct ReadOptions {
+    /// Layout for `.bin` inputs.
+    pub layout: BinLayout,
+    /// What to do with non-finite coordinates.
+    pub non_finite: NonFinitePolicy,
+}
+
+/// Options for writing clouds.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct WriteOptions {
+    /// Write ASCII PLY instead of binary little-endian.
+    pub ascii: bool,
+    /// Layout for `.bin` outputs.
+    pub layout: BinLayout,
+}
+
+/// File formats known by extension.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Format {
+    /// Stanford PLY.
+    Ply,
+    /// Headerless float32 records.
+    Bin,
+    /// Whitespace-separated text.
+    Xyz,
+    /// Wavefront OBJ (meshes).
+    Obj,
+    /// Object File Format (meshes).
+    Off,
+    /// Stereolithography (meshes).
+    Stl,
+}
+
+/// The format named by `path`'s extension, case-insensitively.
+pub fn format_of(path: &Path) -> Option<Format> {
+    let ext = path.extension()?.to_str()?.to_ascii_lowercase();
+    Some(match ext.as_str() {
+        "ply" => Format::Ply,
+        "bin" => Format::Bin,
+        "xyz" | "txt" | "pts" => Format::Xyz,
+        "obj" => Format::Obj,
+        "off" => Format::Off,
+        "stl" => Format::Stl,
+        _ => return None,
+    })
+}
+
+const CLOUD_FORMATS: &str = ".ply, .bin or .xyz";
+const MESH_FORMATS: &str = ".obj, .off, .stl or .ply with faces";
+
+fn read_bytes(path: &Path) -> Result<Vec<u8>, IoError> {
+    std::fs::read(path).map_err(|source| IoError::Read {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
+fn malformed(path: &Path) -> impl FnOnce(String) -> IoError + '_ {
+    move |message| IoError::Malformed {
+        path: path.to_path_buf(),
+        message,
+    }
+}
+
+/// Reads and validates a point cloud; a mesh file yields its vertices.
+pub fn read_cloud(path: &Path, opts: &ReadOptions) -> Result<PointCloud, IoError> {
+    let fmt = format_of(path).ok_or_else(|| IoError::UnknownFormat {
+        path: path.to_path_buf(),
+        expected: CLOUD_FORMATS,
+    })?;
+    let bytes = read_bytes(path)?;
+    let mut cloud = match fmt {
+        Format::Ply => ply::parse(&bytes).map(|p| p.cloud),
+        Format::Bin => bin::parse(&bytes, opts.layout),
+        Format::Xyz => xyz::parse(&bytes),
+        Format::Obj | Format::Off | Format::Stl => {
+            parse_mesh(fmt, &bytes).map(|m| PointCloud::from_positions(m.vertices))
+        }
+    }
+    .map_err(malformed(path))?;
+    cloud
+        .validate(opts.non_finite)
+        .map_err(|source| IoError::Cloud {
+            path: path.to_path_buf(),
+            source,
+        })?;
+    Ok(cloud)
+}
+
+/// Reads a triangle mesh.
+pub fn read_mesh(path: &Path) -> Result<TriMesh, IoError> {
+    let fmt = format_of(path).ok_or_else(|| IoError::UnknownFormat {
+        path: path.to_path_buf(),
+        expected: MESH_FORMATS,
+    })?;
+    let bytes = read_bytes(path)?;
+    let mesh = parse_mesh(fmt, &bytes).map_err(malformed(path))?;
+    mesh.check().map_err(malformed(path))?;
+    Ok(mesh)
+}
+
+fn parse_mesh(fmt: Format, bytes: &[u8]) -> Result<TriMesh, String> {
+    match fmt {
+        Format::Ply => {
+            let p = ply::parse(bytes)?;
+            if p.faces.is_empty() {
+                return Err("the PLY file has no faces; a mesh needs a face element".into());
+            }
+            Ok(TriMesh {
+                vertices: p.cloud.positions,
+                faces: p.faces,
+            })
+        }
+        Format::Obj => obj::parse(bytes),
+        Format::Off => off::parse(bytes),
+        Format::Stl => stl::parse(bytes),
+        Format::Bin | Format::Xyz => Err(format!("this format holds no faces; use {MESH_FORMATS}")),
+    }
+}
+
+/// True when `path` names a mesh format (OBJ, OFF, STL) or a PLY file with faces.
+pub fn is_mesh_file(path: &Path) -> bool {
+    match format_of(path) {
+        Some(Format::Obj | Format::Off | Format::Stl) => true,
+        Some(Format::Ply) => {
+            std::fs::read(path)
+                .ok()
+                .and_then(|b| ply::face_count(&b))
+                .unwrap_or(0)
+                > 0
+        }
+        _ => false,
+    }
+}
+
+/// Writes a cloud in the format named by `path`'s extension.
+pub fn write_cloud(path: &Path, cloud: &PointCloud, opts: &WriteOptions) -> Result<(), IoError> {
+    let fmt = format_of(path).ok_or_else(|| IoError::UnknownFormat {
+        path: path.to_path_buf(),
+        expected: CLOUD_FORMATS,
+    })?;
+    let bytes = match fmt {
+        Format::Ply => Ok(ply::to_bytes(cloud, opts.ascii)),
+        Format::Bin => bin::to_bytes(cloud, opts.layout),
+        Format::Xyz => xyz::to_bytes(cloud),
+        _ => Err(format!("clouds are written as {CLOUD_FORMATS}")),
+    }
+    .map_err(malformed(path))?;
+    write_atomic(path, &bytes)
+}
+
+/// Writes `bytes` to a temporary file beside `path`, then renames it, so a crash never
+/// leaves a half-written output.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), IoError> {
+    use std::io::Write;
+    let err = |source| IoError::Write {
+        path: path.to_path_buf(),
+        source,
+    };
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let tmp = path.with_file_name(format!(".{name}.tmp{}", std::process::id()));
+    let mut f = std::fs::File::create(&tmp).map_err(err)?;
+    f.write_all(bytes).and_then(|_| f.sync_all()).map_err(err)?;
+    std::fs::rename(&tmp, path).map_err(err)
+}

@@ -1,0 +1,21 @@
+//! Crease: fine-feature recovery for scanned point clouds.
+//!
+//! Data flows through [`pipeline`]: read ([`io`]) → validate ([`cloud`]) → normals
+//! ([`normals`]) → proxy surface ([`mls`]) → local representations ([`grid`],
+//! [`heightmap`]) → stages. Every radius is in multiples of δ ([`spatial::delta`]).
+
+pub mod cli;
+pub mod cloud;
+pub mod eval;
+pub mod grid;
+pub mod heightmap;
+pub mod io;
+pub mod mesh;
+pub mod mls;
+pub mod normals;
+pub mod pipeline;
+pub mod progress;
+pub mod sampling;
+pub mod seed;
+pub mod shapes;
+pub mod spatial;
