@@ -95,6 +95,7 @@ pub fn unfold_into(
     out.normals.resize(ni * nj, Vec3::ZERO);
     out.values.clear();
     out.values.resize(ni * nj, 0.0);
+    s.invalidate();
     let c = surface.project(p, n, s);
     let (t1, t2) = c.normal.any_orthonormal_pair();
     let (sa, ca) = params.angle.sin_cos();

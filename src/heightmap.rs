@@ -6,6 +6,7 @@
 use glam::Vec3;
 use rand::seq::index::sample;
 
+use crate::kernel::exp_neg;
 use crate::mesh::{Hit, MeshIndex};
 use crate::seed::point_rng;
 use crate::spatial::KdTree;
@@ -152,10 +153,10 @@ fn splat(
         }
         let (a1, b1) = (a1 as usize, b1 as usize);
         for a in a0..=a1 {
-            s.wu[a] = (inv2s2 * (a as f32 - pu).powi(2)).exp();
+            s.wu[a] = exp_neg(inv2s2 * (a as f32 - pu).powi(2));
         }
         for r in b0..=b1 {
-            s.wv[r] = (inv2s2 * (r as f32 - pv).powi(2)).exp();
+            s.wv[r] = exp_neg(inv2s2 * (r as f32 - pv).powi(2));
         }
         for r in b0..=b1 {
             let wv = s.wv[r];

@@ -10,6 +10,7 @@ pub mod eval;
 pub mod grid;
 pub mod heightmap;
 pub mod io;
+pub mod kernel;
 pub mod mesh;
 pub mod mls;
 pub mod normals;

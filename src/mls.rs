@@ -1,10 +1,12 @@
 //! Moving least-squares projection onto the proxy surface (thesis Algorithm 1).
 //!
 //! The neighbour list is fetched once with a margin and reused across the five iterations
-//! and across nearby projections (consecutive points of a radial-grid spoke).
+//! and across nearby projections (consecutive points of a radial-grid spoke). Iterations stop
+//! early once a step moves the point less than 1e-6 r.
 
 use glam::Vec3;
 
+use crate::kernel::exp_neg;
 use crate::spatial::KdTree;
 
 /// Default MLS kernel radius, in δ.
@@ -35,41 +37,58 @@ pub struct Projection {
     pub ok: bool,
 }
 
-/// Reusable neighbour cache; one per thread.
+/// Reusable neighbour lists; one per thread.
+///
+/// An outer list (fetched from the tree with a wide margin) serves many nearby projections;
+/// an inner list filtered from it (margin 0.1 r) serves the iterations of one projection.
+/// Lists keep the tree's order, so call [`Scratch::invalidate`] at the start of each
+/// independent unit of work (a point, a grid) to make results independent of scheduling.
 pub struct Scratch {
+    outer_margin: f32,
+    outer_center: Vec3,
+    outer_valid: bool,
+    outer: Vec<u32>,
     center: Vec3,
     valid: bool,
-    margin: f32,
-    idx: Vec<u32>,
-    pts: Vec<Vec3>,
-    nrm: Vec<Vec3>,
-    val: Vec<f32>,
+    /// Inner list as structure of arrays, padded to a multiple of [`LANES`].
+    soa: [Vec<f32>; 7],
 }
 
+/// Accumulator lanes of the weight loop (lets the compiler vectorise it).
+const LANES: usize = 8;
+/// Coordinate of padding entries: far enough to get zero weight, small enough that
+/// 0 × PAD stays 0.
+const PAD: f32 = 1e18;
+
+/// Margin of the inner list, in r.
+const INNER_MARGIN: f32 = 0.1;
+/// Iterations stop early once a step moves the point less than this, in r.
+const CONVERGED: f32 = 1e-6;
+
 impl Scratch {
-    /// A cache whose neighbour list stays valid while projections stay within `margin`·r of
-    /// where it was fetched.
+    /// Lists whose outer fetch stays valid while projections stay within `margin`·r of it.
     pub fn new(margin: f32) -> Self {
         Self {
+            outer_margin: margin.max(INNER_MARGIN),
+            outer_center: Vec3::ZERO,
+            outer_valid: false,
+            outer: Vec::with_capacity(256),
             center: Vec3::ZERO,
             valid: false,
-            margin: margin.max(0.0),
-            idx: Vec::with_capacity(128),
-            pts: Vec::with_capacity(128),
-            nrm: Vec::with_capacity(128),
-            val: Vec::with_capacity(128),
+            soa: std::array::from_fn(|_| Vec::with_capacity(64)),
         }
     }
 
     /// Forgets the cached neighbours.
     pub fn invalidate(&mut self) {
         self.valid = false;
+        self.outer_valid = false;
     }
 }
 
 impl Default for Scratch {
     fn default() -> Self {
-        Self::new(0.25)
+        Self::new(INNER_MARGIN)
     }
 }
 
@@ -96,50 +115,101 @@ impl<'a> Surface<'a> {
         self.r
     }
 
+    fn push(&self, s: &mut Scratch, i: u32) {
+        let (p, n) = (self.positions[i as usize], self.normals[i as usize]);
+        let v = self.attr.map_or(0.0, |a| a[i as usize]);
+        for (col, x) in s.soa.iter_mut().zip([p.x, p.y, p.z, n.x, n.y, n.z, v]) {
+            col.push(x);
+        }
+    }
+
     fn fetch(&self, p: Vec3, s: &mut Scratch) {
-        let reach = self.r * (1.0 + s.margin);
-        self.tree.within_into(p, reach, &mut s.idx);
-        // Sorted indices make the summation order, and so the result, independent of
-        // the tree's traversal order.
-        s.idx.sort_unstable();
-        s.pts.clear();
-        s.nrm.clear();
-        s.val.clear();
-        for &i in &s.idx {
-            s.pts.push(self.positions[i as usize]);
-            s.nrm.push(self.normals[i as usize]);
-            if let Some(a) = self.attr {
-                s.val.push(a[i as usize]);
+        for col in &mut s.soa {
+            col.clear();
+        }
+        let inner = self.r * (1.0 + INNER_MARGIN);
+        if s.outer_margin <= INNER_MARGIN {
+            self.tree.within_into(p, inner, &mut s.outer);
+        } else {
+            let slack = (s.outer_margin - INNER_MARGIN) * self.r;
+            if !s.outer_valid || p.distance_squared(s.outer_center) > slack * slack {
+                self.tree
+                    .within_into(p, self.r * (1.0 + s.outer_margin), &mut s.outer);
+                s.outer_center = p;
+                s.outer_valid = true;
+            }
+        }
+        let inner2 = inner * inner;
+        let outer = std::mem::take(&mut s.outer);
+        for &i in &outer {
+            if self.positions[i as usize].distance_squared(p) <= inner2 {
+                self.push(s, i);
+            }
+        }
+        s.outer = outer;
+        while s.soa[0].len() % LANES != 0 {
+            for (k, col) in s.soa.iter_mut().enumerate() {
+                col.push(if k < 3 { PAD } else { 0.0 });
             }
         }
         s.center = p;
         s.valid = true;
     }
 
-    /// Projects `p` (with approximate normal `n`) onto the surface: M̄_r(p, n).
-    pub fn project(&self, p: Vec3, n: Vec3, s: &mut Scratch) -> Projection {
+    /// Kernel sums at `pb` over the inner list: Σw, Σw·x, Σw·n, Σw·value.
+    #[inline]
+    fn sums(&self, s: &Scratch, pb: Vec3) -> (f32, Vec3, Vec3, f32) {
         let r2 = self.r * self.r;
         let k = -4.5 / r2; // exp(-d²/(2(r/3)²))
+        let mut acc = [[0f32; LANES]; 8];
+        let [px, py, pz, nx, ny, nz, val] = &s.soa;
+        let lanes = |v: &[f32], c: usize| -> [f32; LANES] {
+            let mut a = [0f32; LANES];
+            a.copy_from_slice(&v[c..c + LANES]);
+            a
+        };
+        for c in (0..px.len()).step_by(LANES) {
+            let (x, y, z) = (lanes(px, c), lanes(py, c), lanes(pz, c));
+            let (a, b, e, v) = (lanes(nx, c), lanes(ny, c), lanes(nz, c), lanes(val, c));
+            let mut w = [0f32; LANES];
+            for l in 0..LANES {
+                let (dx, dy, dz) = (x[l] - pb.x, y[l] - pb.y, z[l] - pb.z);
+                let d2 = dx * dx + dy * dy + dz * dz;
+                let g = exp_neg(k * d2);
+                w[l] = if d2 <= r2 { g } else { 0.0 };
+            }
+            for l in 0..LANES {
+                acc[0][l] += w[l];
+                acc[1][l] += w[l] * x[l];
+                acc[2][l] += w[l] * y[l];
+                acc[3][l] += w[l] * z[l];
+                acc[4][l] += w[l] * a[l];
+                acc[5][l] += w[l] * b[l];
+                acc[6][l] += w[l] * e[l];
+                acc[7][l] += w[l] * v[l];
+            }
+        }
+        let t: [f32; 8] = std::array::from_fn(|i| acc[i].iter().sum());
+        (
+            t[0],
+            Vec3::new(t[1], t[2], t[3]),
+            Vec3::new(t[4], t[5], t[6]),
+            t[7],
+        )
+    }
+
+    /// Projects `p` (with approximate normal `n`) onto the surface: M̄_r(p, n).
+    pub fn project(&self, p: Vec3, n: Vec3, s: &mut Scratch) -> Projection {
+        let reuse2 = (INNER_MARGIN * self.r).powi(2);
+        let still2 = (CONVERGED * self.r).powi(2);
         let mut pb = p;
         let mut nb = n;
         let mut value = 0.0;
         for _ in 0..ITERATIONS {
-            if !s.valid || pb.distance_squared(s.center) > (s.margin * self.r).powi(2) {
+            if !s.valid || pb.distance_squared(s.center) > reuse2 {
                 self.fetch(pb, s);
             }
-            let (mut xs, mut ns, mut ws, mut vs) = (Vec3::ZERO, Vec3::ZERO, 0f32, 0f32);
-            for (j, (x, nx)) in s.pts.iter().zip(&s.nrm).enumerate() {
-                let d2 = x.distance_squared(pb);
-                if d2 <= r2 {
-                    let w = (k * d2).exp();
-                    ws += w;
-                    xs += *x * w;
-                    ns += *nx * w;
-                    if let Some(v) = s.val.get(j) {
-                        vs += w * v;
-                    }
-                }
-            }
+            let (ws, xs, ns, vs) = self.sums(s, pb);
             if ws <= 0.0 {
                 return Projection {
                     point: pb,
@@ -150,10 +220,13 @@ impl<'a> Surface<'a> {
             }
             let navg = ns.normalize_or_zero();
             let navg = if navg == Vec3::ZERO { nb } else { navg };
-            let xavg = xs / ws;
-            pb += navg * (xavg - pb).dot(navg);
+            let step = navg * (xs / ws - pb).dot(navg);
+            pb += step;
             nb = navg;
             value = vs / ws;
+            if step.length_squared() < still2 {
+                break;
+            }
         }
         Projection {
             point: pb,

@@ -160,7 +160,9 @@ pub fn project(
     let out: Vec<_> = progress.map_indexed(cloud.len(), "project", |i| {
         thread_local!(static S: std::cell::RefCell<Scratch> = std::cell::RefCell::new(Scratch::default()));
         S.with(|s| {
-            let pr = surface.project(cloud.positions[i], nrm[i], &mut s.borrow_mut());
+            let mut s = s.borrow_mut();
+            s.invalidate();
+            let pr = surface.project(cloud.positions[i], nrm[i], &mut s);
             (pr.point, pr.normal)
         })
     });

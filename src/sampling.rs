@@ -1,6 +1,6 @@
 //! Seeded surface sampling of meshes: area-uniform and Poisson-disk, with face normals.
 
-use std::collections::HashMap;
+use rustc_hash::FxHashMap as HashMap;
 
 use glam::Vec3;
 use rand::seq::SliceRandom;
@@ -94,7 +94,7 @@ fn dart_throw(points: &[Vec3], r: f32) -> Vec<usize> {
             (p.z / cell).floor() as i64,
         )
     };
-    let mut grid: HashMap<(i64, i64, i64), Vec<usize>> = HashMap::new();
+    let mut grid: HashMap<(i64, i64, i64), Vec<usize>> = HashMap::default();
     let mut kept = Vec::new();
     let r2 = r * r;
     // Candidates are already in random order, so scanning them in order is a random dart order.

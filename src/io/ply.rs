@@ -257,12 +257,22 @@ fn scalar_layout(def: &ElementDef) -> Option<Vec<Ty>> {
         .collect()
 }
 
+/// The first line of a (possibly multi-line) library error.
+fn first_line(e: &dyn std::fmt::Display) -> String {
+    e.to_string()
+        .lines()
+        .next()
+        .unwrap_or_default()
+        .trim()
+        .to_string()
+}
+
 fn read_header(bytes: &[u8]) -> Result<(Header, usize), String> {
     let parser = Parser::<DefaultElement>::new();
     let mut reader = Reader::new(Cursor::new(bytes));
     let header = parser
         .read_header(&mut reader)
-        .map_err(|e| format!("invalid PLY header: {e}"))?;
+        .map_err(|e| format!("invalid PLY header: {}", first_line(&e)))?;
     let pos = reader.get_ref().position() as usize;
     Ok((header, pos))
 }
@@ -332,7 +342,7 @@ pub fn parse(bytes: &[u8]) -> Result<PlyData, String> {
         reader.get_mut().set_position(pos as u64);
         let elems = parser
             .read_payload_for_element(&mut reader, def, &header)
-            .map_err(|e| format!("element '{}': {e}", def.name))?;
+            .map_err(|e| format!("element '{}': {}", def.name, first_line(&e)))?;
         pos = reader.get_ref().position() as usize;
         if is_vertex {
             let mut sink = VertexSink::new(def)?;

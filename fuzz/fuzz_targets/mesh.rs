@@ -1,0 +1,7 @@
+#![no_main]
+use libfuzzer_sys::fuzz_target;
+
+fuzz_target!(|data: &[u8]| {
+    let _ = crease::io::obj::parse(data);
+    let _ = crease::io::stl::parse(data);
+});

@@ -1,0 +1,254 @@
+//! End-to-end tests of the real `crease` binary on generated data in a temp dir.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use crease::shapes;
+
+fn crease(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_crease"))
+        .args(args)
+        .output()
+        .expect("run crease")
+}
+
+fn ok(args: &[&str]) -> String {
+    let o = crease(args);
+    assert!(
+        o.status.success(),
+        "crease {args:?} failed: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+fn write_obj(path: &Path, m: &crease::mesh::TriMesh) {
+    let mut s = String::new();
+    for v in &m.vertices {
+        s += &format!("v {} {} {}\n", v.x, v.y, v.z);
+    }
+    for f in &m.faces {
+        s += &format!("f {} {} {}\n", f[0] + 1, f[1] + 1, f[2] + 1);
+    }
+    std::fs::write(path, s).unwrap();
+}
+
+struct Fixture {
+    _dir: tempfile::TempDir,
+    root: PathBuf,
+}
+
+impl Fixture {
+    fn new() -> Self {
+        let dir = tempfile::tempdir().unwrap();
+        let root = dir.path().to_path_buf();
+        write_obj(&root.join("sphere.obj"), &shapes::icosphere(1.0, 4));
+        write_obj(&root.join("cube.obj"), &shapes::cube(1.0));
+        Self { _dir: dir, root }
+    }
+    fn p(&self, name: &str) -> String {
+        self.root.join(name).to_string_lossy().into_owned()
+    }
+}
+
+fn json(s: &str) -> serde_json::Value {
+    serde_json::from_str(s.trim()).unwrap_or_else(|e| panic!("bad JSON {s}: {e}"))
+}
+
+#[test]
+fn sample_info_convert_round_trip() {
+    let f = Fixture::new();
+    ok(&[
+        "sample",
+        &f.p("sphere.obj"),
+        "-o",
+        &f.p("s.ply"),
+        "--points",
+        "5000",
+        "--seed",
+        "3",
+    ]);
+    let info = json(&ok(&["info", &f.p("s.ply"), "--json"]));
+    assert_eq!(info["points"], 5000);
+    assert_eq!(info["normals"], true);
+    assert_eq!(info["attributes"], serde_json::json!(["nx", "ny", "nz"]));
+    let d = info["delta"].as_f64().unwrap();
+    assert!(d > 0.005 && d < 0.05, "{d}");
+    let max = info["bbox"]["max"][0].as_f64().unwrap();
+    assert!(max > 0.95 && max <= 1.0);
+
+    ok(&[
+        "convert",
+        &f.p("s.ply"),
+        &f.p("s.bin"),
+        "--out-layout",
+        "xyzn",
+    ]);
+    ok(&["convert", &f.p("s.bin"), &f.p("s.xyz"), "--layout", "xyzn"]);
+    ok(&["convert", &f.p("s.xyz"), &f.p("back.ply")]);
+    ok(&["convert", &f.p("back.ply"), &f.p("ascii.ply"), "--ascii"]);
+    assert!(std::fs::read(f.p("ascii.ply"))
+        .unwrap()
+        .starts_with(b"ply\nformat ascii 1.0\n"));
+    let a = crease::io::read_cloud(Path::new(&f.p("s.ply")), &Default::default()).unwrap();
+    let b = crease::io::read_cloud(Path::new(&f.p("ascii.ply")), &Default::default()).unwrap();
+    assert_eq!(
+        a.positions, b.positions,
+        "float text round trip must be exact"
+    );
+}
+
+#[test]
+fn normals_are_recomputed_outward_and_eval_reports_json() {
+    let f = Fixture::new();
+    ok(&[
+        "sample",
+        &f.p("cube.obj"),
+        "-o",
+        &f.p("c.ply"),
+        "--points",
+        "20000",
+        "--noise",
+        "1.0",
+        "--seed",
+        "1",
+    ]);
+    ok(&["convert", &f.p("c.ply"), &f.p("bare.bin")]);
+    ok(&["normals", &f.p("bare.bin"), "-o", &f.p("n.ply")]);
+    let c = crease::io::read_cloud(Path::new(&f.p("n.ply")), &Default::default()).unwrap();
+    let n = c.normals.unwrap();
+    let outward = c.positions.iter().zip(&n).filter(|(p, n)| {
+        let axis = p.abs().max_position();
+        n[axis] * p[axis].signum() > 0.0
+    });
+    assert!(outward.count() as f32 / n.len() as f32 > 0.995);
+
+    let r = json(&ok(&[
+        "eval",
+        &f.p("n.ply"),
+        "--reference",
+        &f.p("cube.obj"),
+        "--json",
+    ]));
+    for k in ["min", "max", "mean", "std"] {
+        assert!(r["d2m"][k].is_f64(), "{r}");
+    }
+    assert_eq!(r["n_samples"], 8);
+    let r2 = json(&ok(&[
+        "eval",
+        &f.p("sphere.obj"),
+        "--reference",
+        &f.p("sphere.obj"),
+        "--json",
+    ]));
+    assert!(r2["d2m"]["max"].as_f64().unwrap() < 1e-6);
+    assert!(r2["hd"].as_f64().unwrap() < 0.2);
+}
+
+#[test]
+fn output_is_bit_identical_with_one_or_two_threads() {
+    let f = Fixture::new();
+    ok(&[
+        "sample",
+        &f.p("sphere.obj"),
+        "-o",
+        &f.p("in.ply"),
+        "--points",
+        "30000",
+        "--noise",
+        "1.5",
+        "--seed",
+        "9",
+    ]);
+    ok(&["convert", &f.p("in.ply"), &f.p("bare.xyz")]);
+    ok(&[
+        "--threads",
+        "1",
+        "normals",
+        &f.p("in.ply"),
+        "-o",
+        &f.p("t1.ply"),
+    ]);
+    ok(&[
+        "--threads",
+        "2",
+        "normals",
+        &f.p("in.ply"),
+        "-o",
+        &f.p("t2.ply"),
+    ]);
+    assert_eq!(
+        std::fs::read(f.p("t1.ply")).unwrap(),
+        std::fs::read(f.p("t2.ply")).unwrap()
+    );
+    let e1 = ok(&[
+        "--threads",
+        "1",
+        "eval",
+        &f.p("in.ply"),
+        "--reference",
+        &f.p("sphere.obj"),
+        "--json",
+    ]);
+    let e2 = ok(&[
+        "--threads",
+        "2",
+        "eval",
+        &f.p("in.ply"),
+        "--reference",
+        &f.p("sphere.obj"),
+        "--json",
+    ]);
+    assert_eq!(e1, e2);
+}
+
+fn assert_bad_input(args: &[&str], needle: &str) {
+    let o = crease(args);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+    assert_eq!(
+        err.trim_end().lines().count(),
+        1,
+        "one line expected: {err}"
+    );
+    assert!(err.contains(needle), "{err} should mention {needle}");
+    assert!(!err.contains("panicked"));
+}
+
+#[test]
+fn malformed_inputs_give_one_line_errors_and_exit_2() {
+    let f = Fixture::new();
+    std::fs::write(f.p("huge.ply"), "ply\nformat binary_little_endian 1.0\nelement vertex 4000000000\nproperty float x\nproperty float y\nproperty float z\nend_header\n\0\0\0\0").unwrap();
+    assert_bad_input(&["info", &f.p("huge.ply")], "huge.ply");
+    std::fs::write(f.p("garbage.ply"), "not a ply file at all").unwrap();
+    assert_bad_input(&["info", &f.p("garbage.ply")], "garbage.ply");
+    std::fs::write(f.p("odd.bin"), [0u8; 13]).unwrap();
+    assert_bad_input(&["info", &f.p("odd.bin")], "whole number");
+    std::fs::write(f.p("cols.xyz"), "1 2 3\n1 2\n").unwrap();
+    assert_bad_input(&["info", &f.p("cols.xyz")], "line 2");
+    std::fs::write(f.p("nan.xyz"), "1 2 3\nnan 0 0\n").unwrap();
+    assert_bad_input(&["info", &f.p("nan.xyz")], "non-finite");
+    assert!(ok(&["info", &f.p("nan.xyz"), "--drop-non-finite", "--json"]).contains("\"points\":1"));
+    assert_bad_input(&["info", &f.p("missing.ply")], "missing.ply");
+    assert_bad_input(&["info", &f.p("x.las")], "unsupported extension");
+    std::fs::write(
+        f.p("short.stl"),
+        b"\x00"
+            .repeat(80)
+            .into_iter()
+            .chain([0xff, 0xff, 0xff, 0x7f])
+            .collect::<Vec<u8>>(),
+    )
+    .unwrap();
+    assert_bad_input(
+        &["eval", &f.p("sphere.obj"), "--reference", &f.p("short.stl")],
+        "triangles",
+    );
+    std::fs::write(f.p("bad.off"), "OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 7\n").unwrap();
+    assert_bad_input(
+        &["eval", &f.p("sphere.obj"), "--reference", &f.p("bad.off")],
+        "out of range",
+    );
+    let o = crease(&["sample", &f.p("sphere.obj"), "-o", &f.p("x.ply")]);
+    assert_eq!(o.status.code(), Some(2));
+}

@@ -1,0 +1,107 @@
+//! Property tests for every reader: arbitrary and mutated bytes never panic, and clouds
+//! round-trip exactly through each writer.
+
+use crease::cloud::{AttrData, PointCloud};
+use crease::io::{bin, obj, off, ply, stl, xyz, BinLayout};
+use glam::Vec3;
+use proptest::prelude::*;
+
+fn cloud_strategy() -> impl Strategy<Value = PointCloud> {
+    (1usize..40, any::<bool>(), any::<bool>()).prop_flat_map(|(n, normals, attrs)| {
+        (
+            prop::collection::vec(prop::array::uniform3(-1e6f32..1e6), n),
+            prop::collection::vec(prop::array::uniform3(-1f32..1.0), n),
+            prop::collection::vec(0f32..1.0, n),
+            prop::collection::vec(0u32..1000, n),
+        )
+            .prop_map(move |(p, nr, s, patch)| {
+                let mut c =
+                    PointCloud::from_positions(p.into_iter().map(Vec3::from_array).collect());
+                if normals {
+                    c.normals = Some(nr.into_iter().map(Vec3::from_array).collect());
+                }
+                if attrs {
+                    c.set_attribute("sharpness", AttrData::F32(s)).unwrap();
+                    c.set_attribute("patch", AttrData::U32(patch)).unwrap();
+                }
+                c
+            })
+    })
+}
+
+fn valid_ply(ascii: bool) -> Vec<u8> {
+    let mut c = PointCloud::from_positions(vec![Vec3::ONE, Vec3::X, Vec3::Y]);
+    c.normals = Some(vec![Vec3::Z; 3]);
+    c.set_attribute("sharpness", AttrData::F32(vec![0.0, 0.5, 1.0]))
+        .unwrap();
+    ply::to_bytes(&c, ascii)
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(512))]
+
+    #[test]
+    fn arbitrary_bytes_never_panic(bytes in prop::collection::vec(any::<u8>(), 0..512)) {
+        let _ = ply::parse(&bytes);
+        let _ = bin::parse(&bytes, BinLayout::Xyzn);
+        let _ = xyz::parse(&bytes);
+        let _ = obj::parse(&bytes);
+        let _ = off::parse(&bytes);
+        let _ = stl::parse(&bytes);
+    }
+
+    #[test]
+    fn text_like_bytes_never_panic(s in "[ -~\n]{0,400}") {
+        let _ = xyz::parse(s.as_bytes());
+        let _ = obj::parse(s.as_bytes());
+        let _ = off::parse(format!("OFF\n{s}").as_bytes());
+        let _ = stl::parse(format!("solid x\n{s}").as_bytes());
+        let _ = ply::parse(format!("ply\nformat ascii 1.0\n{s}").as_bytes());
+    }
+
+    #[test]
+    fn mutated_ply_never_panics(ascii in any::<bool>(), edits in prop::collection::vec((any::<prop::sample::Index>(), any::<u8>()), 1..8), cut in any::<prop::sample::Index>()) {
+        let mut b = valid_ply(ascii);
+        for (i, v) in edits {
+            let k = i.index(b.len());
+            b[k] = v;
+        }
+        let keep = cut.index(b.len() + 1);
+        let _ = ply::parse(&b);
+        let _ = ply::parse(&b[..keep]);
+    }
+
+    #[test]
+    fn announced_counts_are_checked(count in any::<u64>(), ascii in any::<bool>(), props in 0usize..4) {
+        let fmt = if ascii { "ascii" } else { "binary_big_endian" };
+        let mut h = format!("ply\nformat {fmt} 1.0\nelement vertex {count}\n");
+        for p in ["x", "y", "z"].iter().take(props) {
+            h += &format!("property double {p}\n");
+        }
+        h += "element face 7\nproperty list uchar int vertex_indices\nend_header\n1 2 3\n";
+        let _ = ply::parse(h.as_bytes());
+        let mut o = format!("OFF\n{count} {count} 0\n");
+        o += "0 0 0\n";
+        let _ = off::parse(o.as_bytes());
+    }
+
+    #[test]
+    fn ply_round_trips(c in cloud_strategy(), ascii in any::<bool>()) {
+        let back = ply::parse(&ply::to_bytes(&c, ascii)).unwrap().cloud;
+        prop_assert_eq!(back, c);
+    }
+
+    #[test]
+    fn bin_and_xyz_round_trip(c in cloud_strategy()) {
+        let layout = if c.normals.is_some() { BinLayout::Xyzn } else { BinLayout::Xyz };
+        let back = bin::parse(&bin::to_bytes(&c, layout).unwrap(), layout).unwrap();
+        prop_assert_eq!(&back.positions, &c.positions);
+        prop_assert_eq!(&back.normals, &c.normals);
+        if let Ok(text) = xyz::to_bytes(&c) {
+            let back = xyz::parse(&text).unwrap();
+            prop_assert_eq!(&back.positions, &c.positions);
+            prop_assert_eq!(&back.normals, &c.normals);
+            prop_assert_eq!(back.attribute("sharpness"), c.attribute("sharpness"));
+        }
+    }
+}
