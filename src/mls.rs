@@ -147,7 +147,7 @@ impl<'a> Surface<'a> {
             }
         }
         s.outer = outer;
-        while s.soa[0].len() % LANES != 0 {
+        while !s.soa[0].len().is_multiple_of(LANES) {
             for (k, col) in s.soa.iter_mut().enumerate() {
                 col.push(if k < 3 { PAD } else { 0.0 });
             }
