@@ -30,13 +30,20 @@ pub enum CliError {
     /// A stage failed.
     #[error(transparent)]
     Stage(#[from] PipelineError),
+    /// The service failed.
+    #[error("{0}")]
+    Service(String),
+    /// A submission did not succeed.
+    #[error(transparent)]
+    Submit(#[from] crate::submit::SubmitError),
 }
 
 impl CliError {
     /// Exit code: 2 for bad input or usage, 1 for failures inside a stage.
     pub fn exit_code(&self) -> i32 {
         match self {
-            CliError::Stage(_) => 1,
+            CliError::Stage(_) | CliError::Service(_) => 1,
+            CliError::Submit(e) => e.exit_code(),
             _ => 2,
         }
     }
@@ -144,6 +151,42 @@ pub enum Command {
         #[arg(long)]
         ascii: bool,
     },
+    /// Run the HTTP job service.
+    Serve(ServeArgs),
+    /// Submit a cloud to a running service, follow its progress, download the result.
+    Submit {
+        /// Input cloud (.ply, .bin, .xyz).
+        input: PathBuf,
+        /// Service base URL.
+        #[arg(long, env = "CREASE_SERVER")]
+        server: String,
+        /// Stage names separated by commas (e.g. normals,project) or a JSON job spec file.
+        #[arg(long)]
+        pipeline: String,
+        /// Where to write the result (.ply, .bin, .xyz).
+        #[arg(short, long)]
+        output: Option<PathBuf>,
+        /// Bearer token.
+        #[arg(long, env = "CREASE_TOKEN", hide_env_values = true)]
+        token: Option<String>,
+        /// Record layout of a .bin input.
+        #[arg(long, value_enum, default_value_t = BinLayout::Xyz)]
+        layout: BinLayout,
+        /// Idempotency key; a retry with the same key reuses the job.
+        #[arg(long)]
+        idempotency_key: Option<String>,
+    },
+    /// Write the service's OpenAPI document (regenerates openapi/openapi.json).
+    Openapi {
+        /// Output file; stdout if absent.
+        #[arg(short, long)]
+        output: Option<PathBuf>,
+    },
+    /// Exit 0 if GET URL answers 2xx (container health checks).
+    Probe {
+        /// URL to fetch.
+        url: String,
+    },
     /// D2M, Hausdorff and Chamfer distance against a reference mesh (§6.2).
     Eval {
         /// Points (cloud) or mesh to evaluate.
@@ -160,6 +203,79 @@ pub enum Command {
         #[command(flatten)]
         read: InputArgs,
     },
+}
+
+/// Settings of `crease serve`.
+#[derive(Debug, Args)]
+pub struct ServeArgs {
+    /// Listen address (port 0 picks a free port; the chosen one is printed).
+    #[arg(long, default_value = "127.0.0.1:8080", env = "CREASE_ADDR")]
+    pub addr: std::net::SocketAddr,
+    /// Folder for the job database, inputs and results.
+    #[arg(long, default_value = "crease-data", env = "CREASE_DATA_DIR")]
+    pub data_dir: PathBuf,
+    /// Concurrent jobs (default: cores; 0 accepts jobs without running them).
+    #[arg(long, env = "CREASE_WORKERS")]
+    pub workers: Option<usize>,
+    /// Queued jobs beyond which uploads get 429.
+    #[arg(long, default_value_t = 64, env = "CREASE_QUEUE_CAPACITY")]
+    pub queue_capacity: usize,
+    /// Largest upload, bytes.
+    #[arg(long, default_value_t = 1 << 30, env = "CREASE_MAX_UPLOAD_BYTES")]
+    pub max_upload_bytes: u64,
+    /// Largest cloud, points.
+    #[arg(long, default_value_t = 20_000_000, env = "CREASE_MAX_POINTS")]
+    pub max_points: usize,
+    /// Wall-time limit per job, seconds.
+    #[arg(long, default_value_t = 3600, env = "CREASE_JOB_TIMEOUT")]
+    pub job_timeout: u64,
+    /// How long ended jobs and results are kept, seconds.
+    #[arg(long, default_value_t = 86_400, env = "CREASE_RESULT_TTL")]
+    pub result_ttl: u64,
+    /// Limit on non-streaming requests (uploads included), seconds.
+    #[arg(long, default_value_t = 600, env = "CREASE_REQUEST_TIMEOUT")]
+    pub request_timeout: u64,
+    /// File with one bearer token per line; enables auth.
+    #[arg(long, env = "CREASE_TOKEN_FILE")]
+    pub token_file: Option<PathBuf>,
+    /// Also require a token for /healthz and /readyz.
+    #[arg(long)]
+    pub auth_health: bool,
+    /// Also require a token for /metrics.
+    #[arg(long)]
+    pub auth_metrics: bool,
+}
+
+fn serve_config(a: ServeArgs) -> Result<crate::service::Config, CliError> {
+    let mut tokens: Vec<String> = std::env::var("CREASE_TOKENS")
+        .unwrap_or_default()
+        .split(',')
+        .map(|t| t.trim().to_string())
+        .filter(|t| !t.is_empty())
+        .collect();
+    if let Some(f) = &a.token_file {
+        let text = std::fs::read_to_string(f).map_err(|e| CliError::Usage(format!("token file {}: {e}", f.display())))?;
+        let before = tokens.len();
+        tokens.extend(text.lines().map(str::trim).filter(|l| !l.is_empty() && !l.starts_with('#')).map(String::from));
+        if tokens.len() == before {
+            return Err(CliError::Usage(format!("token file {} holds no tokens", f.display())));
+        }
+    }
+    let secs = std::time::Duration::from_secs;
+    Ok(crate::service::Config {
+        addr: a.addr,
+        data_dir: a.data_dir,
+        workers: a.workers.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())),
+        queue_capacity: a.queue_capacity,
+        max_upload_bytes: a.max_upload_bytes,
+        max_points: a.max_points,
+        job_timeout: secs(a.job_timeout.max(1)),
+        result_ttl: secs(a.result_ttl),
+        request_timeout: secs(a.request_timeout.max(1)),
+        tokens,
+        auth_health: a.auth_health,
+        auth_metrics: a.auth_metrics,
+    })
 }
 
 /// Runs a parsed command line.
@@ -277,6 +393,38 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
                     ..Default::default()
                 },
             )?;
+        }
+        Command::Serve(a) => {
+            let config = serve_config(a)?;
+            let _ = tracing_subscriber::fmt()
+                .with_env_filter(
+                    tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+                )
+                .with_writer(std::io::stderr)
+                .try_init();
+            let rt = tokio::runtime::Builder::new_multi_thread()
+                .enable_all()
+                .build()
+                .map_err(|e| CliError::Service(e.to_string()))?;
+            rt.block_on(crate::service::serve(config)).map_err(|e| CliError::Service(e.to_string()))?;
+        }
+        Command::Submit { input, server, pipeline, output, token, layout, idempotency_key } => {
+            let opts = crate::submit::SubmitOptions { input, server, pipeline, output, token, layout, idempotency_key };
+            crate::submit::run(opts)?;
+        }
+        Command::Openapi { output } => match output {
+            Some(p) => crate::service::api::write_openapi(&p).map_err(|source| IoError::Write { path: p.clone(), source })?,
+            None => println!("{}", crate::service::api::openapi().to_pretty_json().unwrap_or_default()),
+        },
+        Command::Probe { url } => {
+            let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().map_err(|e| CliError::Service(e.to_string()))?;
+            let ok = rt.block_on(async {
+                let c = reqwest::Client::builder().timeout(std::time::Duration::from_secs(5)).build().ok()?;
+                c.get(&url).send().await.ok().map(|r| r.status().is_success())
+            });
+            if ok != Some(true) {
+                return Err(CliError::Service(format!("{url} is not healthy")));
+            }
         }
         Command::Eval {
             points,

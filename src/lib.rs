@@ -18,5 +18,7 @@ pub mod pipeline;
 pub mod progress;
 pub mod sampling;
 pub mod seed;
+pub mod service;
 pub mod shapes;
 pub mod spatial;
+pub mod submit;

@@ -45,7 +45,7 @@ impl PipelineError {
 }
 
 /// One pipeline stage with its parameters (radii in δ).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(tag = "stage", rename_all = "kebab-case", deny_unknown_fields)]
 pub enum Stage {
     /// Oriented PCA normals over `k` neighbours.

@@ -19,7 +19,7 @@ pub fn parse(bytes: &[u8], layout: BinLayout) -> Result<PointCloud, String> {
     let rec = record_floats(layout) * 4;
     if !bytes.len().is_multiple_of(rec) {
         return Err(format!(
-            "size {} bytes is not a whole number of {rec}-byte {layout:?} records; check --layout",
+            "size {} bytes is not a whole number of {rec}-byte {layout:?} records; check the layout (--layout, or ?layout= for the service)",
             bytes.len()
         ));
     }

@@ -60,7 +60,10 @@ impl IoError {
 }
 
 /// Record layout of headerless `.bin` files.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum, serde::Serialize, serde::Deserialize, utoipa::ToSchema,
+)]
+#[serde(rename_all = "lowercase")]
 pub enum BinLayout {
     /// x y z.
     #[default]
