@@ -254,18 +254,29 @@ fn serve_config(a: ServeArgs) -> Result<crate::service::Config, CliError> {
         .filter(|t| !t.is_empty())
         .collect();
     if let Some(f) = &a.token_file {
-        let text = std::fs::read_to_string(f).map_err(|e| CliError::Usage(format!("token file {}: {e}", f.display())))?;
+        let text = std::fs::read_to_string(f)
+            .map_err(|e| CliError::Usage(format!("token file {}: {e}", f.display())))?;
         let before = tokens.len();
-        tokens.extend(text.lines().map(str::trim).filter(|l| !l.is_empty() && !l.starts_with('#')).map(String::from));
+        tokens.extend(
+            text.lines()
+                .map(str::trim)
+                .filter(|l| !l.is_empty() && !l.starts_with('#'))
+                .map(String::from),
+        );
         if tokens.len() == before {
-            return Err(CliError::Usage(format!("token file {} holds no tokens", f.display())));
+            return Err(CliError::Usage(format!(
+                "token file {} holds no tokens",
+                f.display()
+            )));
         }
     }
     let secs = std::time::Duration::from_secs;
     Ok(crate::service::Config {
         addr: a.addr,
         data_dir: a.data_dir,
-        workers: a.workers.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())),
+        workers: a
+            .workers
+            .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())),
         queue_capacity: a.queue_capacity,
         max_upload_bytes: a.max_upload_bytes,
         max_points: a.max_points,
@@ -398,7 +409,8 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
             let config = serve_config(a)?;
             let _ = tracing_subscriber::fmt()
                 .with_env_filter(
-                    tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+                    tracing_subscriber::EnvFilter::try_from_default_env()
+                        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
                 )
                 .with_writer(std::io::stderr)
                 .try_init();
@@ -406,21 +418,56 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
                 .enable_all()
                 .build()
                 .map_err(|e| CliError::Service(e.to_string()))?;
-            rt.block_on(crate::service::serve(config)).map_err(|e| CliError::Service(e.to_string()))?;
+            rt.block_on(crate::service::serve(config))
+                .map_err(|e| CliError::Service(e.to_string()))?;
         }
-        Command::Submit { input, server, pipeline, output, token, layout, idempotency_key } => {
-            let opts = crate::submit::SubmitOptions { input, server, pipeline, output, token, layout, idempotency_key };
+        Command::Submit {
+            input,
+            server,
+            pipeline,
+            output,
+            token,
+            layout,
+            idempotency_key,
+        } => {
+            let opts = crate::submit::SubmitOptions {
+                input,
+                server,
+                pipeline,
+                output,
+                token,
+                layout,
+                idempotency_key,
+            };
             crate::submit::run(opts)?;
         }
         Command::Openapi { output } => match output {
-            Some(p) => crate::service::api::write_openapi(&p).map_err(|source| IoError::Write { path: p.clone(), source })?,
-            None => println!("{}", crate::service::api::openapi().to_pretty_json().unwrap_or_default()),
+            Some(p) => crate::service::api::write_openapi(&p).map_err(|source| IoError::Write {
+                path: p.clone(),
+                source,
+            })?,
+            None => println!(
+                "{}",
+                crate::service::api::openapi()
+                    .to_pretty_json()
+                    .unwrap_or_default()
+            ),
         },
         Command::Probe { url } => {
-            let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().map_err(|e| CliError::Service(e.to_string()))?;
+            let rt = tokio::runtime::Builder::new_current_thread()
+                .enable_all()
+                .build()
+                .map_err(|e| CliError::Service(e.to_string()))?;
             let ok = rt.block_on(async {
-                let c = reqwest::Client::builder().timeout(std::time::Duration::from_secs(5)).build().ok()?;
-                c.get(&url).send().await.ok().map(|r| r.status().is_success())
+                let c = reqwest::Client::builder()
+                    .timeout(std::time::Duration::from_secs(5))
+                    .build()
+                    .ok()?;
+                c.get(&url)
+                    .send()
+                    .await
+                    .ok()
+                    .map(|r| r.status().is_success())
             });
             if ok != Some(true) {
                 return Err(CliError::Service(format!("{url} is not healthy")));

@@ -21,10 +21,18 @@ pub enum SubmitError {
     Input(String),
     /// The server refused the request.
     #[error("server refused ({status}, {code}): {message}")]
-    Rejected { status: u16, code: String, message: String },
+    Rejected {
+        status: u16,
+        code: String,
+        message: String,
+    },
     /// The job ran and did not succeed.
     #[error("job {id} {state}: {message}")]
-    JobFailed { id: String, state: String, message: String },
+    JobFailed {
+        id: String,
+        state: String,
+        message: String,
+    },
     /// The server could not be reached or broke off.
     #[error("{0}")]
     Connection(String),
@@ -35,7 +43,11 @@ impl SubmitError {
     pub fn exit_code(&self) -> i32 {
         match self {
             SubmitError::Input(_) => 2,
-            SubmitError::Rejected { status, .. } if (400..500).contains(status) && *status != 429 => 2,
+            SubmitError::Rejected { status, .. }
+                if (400..500).contains(status) && *status != 429 =>
+            {
+                2
+            }
             _ => 1,
         }
     }
@@ -76,23 +88,42 @@ async fn refused(res: reqwest::Response) -> SubmitError {
 
 /// Runs a submission to the end; returns the job id when it succeeded.
 pub fn run(opts: SubmitOptions) -> Result<String, SubmitError> {
-    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().map_err(|e| SubmitError::Connection(e.to_string()))?;
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .map_err(|e| SubmitError::Connection(e.to_string()))?;
     rt.block_on(submit(opts))
 }
 
 async fn submit(opts: SubmitOptions) -> Result<String, SubmitError> {
     let base = opts.server.trim_end_matches('/').to_string();
-    let client = reqwest::Client::builder().connect_timeout(Duration::from_secs(10)).build().map_err(conn)?;
+    let client = reqwest::Client::builder()
+        .connect_timeout(Duration::from_secs(10))
+        .build()
+        .map_err(conn)?;
     let auth = |r: reqwest::RequestBuilder| match &opts.token {
         Some(t) => r.bearer_auth(t),
         None => r,
     };
-    let data = tokio::fs::read(&opts.input).await.map_err(|e| SubmitError::Input(format!("cannot read {}: {e}", opts.input.display())))?;
+    let data = tokio::fs::read(&opts.input)
+        .await
+        .map_err(|e| SubmitError::Input(format!("cannot read {}: {e}", opts.input.display())))?;
     let (ctype, mut query): (&str, Vec<(&str, String)>) = match format_of(&opts.input) {
         Some(Format::Ply) => ("application/ply", vec![]),
-        Some(Format::Bin) => ("application/octet-stream", vec![("format", "bin".into()), ("layout", format!("{:?}", opts.layout).to_lowercase())]),
+        Some(Format::Bin) => (
+            "application/octet-stream",
+            vec![
+                ("format", "bin".into()),
+                ("layout", format!("{:?}", opts.layout).to_lowercase()),
+            ],
+        ),
         Some(Format::Xyz) => ("text/plain", vec![("format", "xyz".into())]),
-        _ => return Err(SubmitError::Input(format!("{}: unsupported extension; use .ply, .bin or .xyz", opts.input.display()))),
+        _ => {
+            return Err(SubmitError::Input(format!(
+                "{}: unsupported extension; use .ply, .bin or .xyz",
+                opts.input.display()
+            )))
+        }
     };
     let spec_path = Path::new(&opts.pipeline);
     let mut req = auth(client.post(format!("{base}/v1/jobs")));
@@ -100,10 +131,20 @@ async fn submit(opts: SubmitOptions) -> Result<String, SubmitError> {
         req = req.header("Idempotency-Key", k);
     }
     let req = if opts.pipeline.ends_with(".json") {
-        let spec = tokio::fs::read(spec_path).await.map_err(|e| SubmitError::Input(format!("cannot read {}: {e}", spec_path.display())))?;
-        let part = reqwest::multipart::Part::bytes(data).mime_str(ctype).map_err(conn)?;
-        let spec = reqwest::multipart::Part::bytes(spec).mime_str("application/json").map_err(conn)?;
-        req.query(&query).multipart(reqwest::multipart::Form::new().part("cloud", part).part("spec", spec))
+        let spec = tokio::fs::read(spec_path)
+            .await
+            .map_err(|e| SubmitError::Input(format!("cannot read {}: {e}", spec_path.display())))?;
+        let part = reqwest::multipart::Part::bytes(data)
+            .mime_str(ctype)
+            .map_err(conn)?;
+        let spec = reqwest::multipart::Part::bytes(spec)
+            .mime_str("application/json")
+            .map_err(conn)?;
+        req.query(&query).multipart(
+            reqwest::multipart::Form::new()
+                .part("cloud", part)
+                .part("spec", spec),
+        )
     } else {
         query.push(("pipeline", opts.pipeline.clone()));
         req.query(&query).header("content-type", ctype).body(data)
@@ -169,10 +210,17 @@ async fn submit(opts: SubmitOptions) -> Result<String, SubmitError> {
     if let Some(b) = bar {
         b.finish_and_clear();
     }
-    let done = done.ok_or_else(|| SubmitError::Connection(format!("the event stream of job {id} ended without a result")))?;
+    let done = done.ok_or_else(|| {
+        SubmitError::Connection(format!(
+            "the event stream of job {id} ended without a result"
+        ))
+    })?;
     let state = done["state"].as_str().unwrap_or("unknown").to_string();
     if state != "succeeded" {
-        let message = done["error"]["message"].as_str().unwrap_or("no details").to_string();
+        let message = done["error"]["message"]
+            .as_str()
+            .unwrap_or("no details")
+            .to_string();
         return Err(SubmitError::JobFailed { id, state, message });
     }
     if let Some(out) = &opts.output {
@@ -180,9 +228,21 @@ async fn submit(opts: SubmitOptions) -> Result<String, SubmitError> {
             Some(Format::Ply) => "ply",
             Some(Format::Bin) => "bin",
             Some(Format::Xyz) => "xyz",
-            _ => return Err(SubmitError::Input(format!("{}: unsupported extension; use .ply, .bin or .xyz", out.display()))),
+            _ => {
+                return Err(SubmitError::Input(format!(
+                    "{}: unsupported extension; use .ply, .bin or .xyz",
+                    out.display()
+                )))
+            }
         };
-        let res = auth(client.get(format!("{base}/v1/jobs/{id}/result")).query(&[("format", fmt)])).send().await.map_err(conn)?;
+        let res = auth(
+            client
+                .get(format!("{base}/v1/jobs/{id}/result"))
+                .query(&[("format", fmt)]),
+        )
+        .send()
+        .await
+        .map_err(conn)?;
         if !res.status().is_success() {
             return Err(refused(res).await);
         }

@@ -30,7 +30,10 @@ use crate::pipeline::Stage;
 
 #[derive(OpenApi)]
 #[openapi(
-    info(title = "Crease job service", description = "Upload point clouds, run feature-recovery pipelines, follow progress over SSE and download results."),
+    info(
+        title = "Crease job service",
+        description = "Upload point clouds, run feature-recovery pipelines, follow progress over SSE and download results."
+    ),
     components(schemas(Problem, JobFailure, JobState, JobSpec, Stage, BinLayout))
 )]
 struct ApiDoc;
@@ -125,9 +128,15 @@ fn view(j: &JobRecord) -> JobView {
         finished_at: j.finished_ms.map(rfc3339),
         attempts: j.attempts,
         error: j.error.clone(),
-        input: CloudInfo { points: j.input_points },
+        input: CloudInfo {
+            points: j.input_points,
+        },
         result: j.result_points.map(|points| CloudInfo { points }),
-        links: JobLinks { events: format!("{base}/events"), result: format!("{base}/result"), self_: base },
+        links: JobLinks {
+            events: format!("{base}/events"),
+            result: format!("{base}/result"),
+            self_: base,
+        },
     }
 }
 
@@ -169,7 +178,8 @@ fn shorthand(p: &str) -> Result<JobSpec, ApiError> {
 }
 
 fn parse_spec(text: &[u8]) -> Result<JobSpec, ApiError> {
-    serde_json::from_slice::<JobSpec>(text).map_err(|e| ApiError::bad("invalid-spec", format!("job spec: {e}")))
+    serde_json::from_slice::<JobSpec>(text)
+        .map_err(|e| ApiError::bad("invalid-spec", format!("job spec: {e}")))
 }
 
 struct Staged {
@@ -188,19 +198,33 @@ where
     S: Stream<Item = Result<bytes::Bytes, E>> + Unpin,
     E: std::fmt::Display,
 {
-    let staged = Staged { path: app.blobs.staging().join(format!("upload-{}", uuid::Uuid::new_v4())) };
-    let mut f = tokio::fs::File::create(&staged.path).await.map_err(|e| ApiError::Internal(format!("staging: {e}")))?;
+    let staged = Staged {
+        path: app
+            .blobs
+            .staging()
+            .join(format!("upload-{}", uuid::Uuid::new_v4())),
+    };
+    let mut f = tokio::fs::File::create(&staged.path)
+        .await
+        .map_err(|e| ApiError::Internal(format!("staging: {e}")))?;
     let limit = app.config.max_upload_bytes;
     let mut n = 0u64;
     while let Some(chunk) = body.next().await {
-        let chunk = chunk.map_err(|e| ApiError::bad("upload-interrupted", format!("reading the upload: {e}")))?;
+        let chunk = chunk
+            .map_err(|e| ApiError::bad("upload-interrupted", format!("reading the upload: {e}")))?;
         n += chunk.len() as u64;
         if n > limit {
-            return Err(ApiError::TooLarge(format!("the upload exceeds the limit of {limit} bytes (--max-upload-bytes)")));
+            return Err(ApiError::TooLarge(format!(
+                "the upload exceeds the limit of {limit} bytes (--max-upload-bytes)"
+            )));
         }
-        f.write_all(&chunk).await.map_err(|e| ApiError::Internal(format!("staging: {e}")))?;
+        f.write_all(&chunk)
+            .await
+            .map_err(|e| ApiError::Internal(format!("staging: {e}")))?;
     }
-    f.flush().await.map_err(|e| ApiError::Internal(format!("staging: {e}")))?;
+    f.flush()
+        .await
+        .map_err(|e| ApiError::Internal(format!("staging: {e}")))?;
     Ok((staged, n))
 }
 
@@ -233,9 +257,16 @@ fn detect_format(q: &SubmitQuery, content_type: Option<&str>, head: &[u8]) -> Up
     ),
     tag = "jobs"
 )]
-async fn submit_job(State(app): State<Arc<App>>, Query(q): Query<SubmitQuery>, req: Request) -> Result<Response, ApiError> {
+async fn submit_job(
+    State(app): State<Arc<App>>,
+    Query(q): Query<SubmitQuery>,
+    req: Request,
+) -> Result<Response, ApiError> {
     let headers = req.headers().clone();
-    let key = headers.get("idempotency-key").and_then(|v| v.to_str().ok()).map(|s| s.chars().take(200).collect::<String>());
+    let key = headers
+        .get("idempotency-key")
+        .and_then(|v| v.to_str().ok())
+        .map(|s| s.chars().take(200).collect::<String>());
     if let Some(k) = &key {
         if let Some(existing) = app.store.by_idempotency_key(k).await? {
             return Ok(accepted(&existing));
@@ -245,30 +276,53 @@ async fn submit_job(State(app): State<Arc<App>>, Query(q): Query<SubmitQuery>, r
     if queued >= app.config.queue_capacity {
         return Err(ApiError::QueueFull(queued));
     }
-    let content_type = headers.get(header::CONTENT_TYPE).and_then(|v| v.to_str().ok()).map(str::to_string);
+    let content_type = headers
+        .get(header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .map(str::to_string);
     let mut spec = q.pipeline.as_deref().map(shorthand).transpose()?;
-    let staged = if content_type.as_deref().is_some_and(|t| t.starts_with("multipart/form-data")) {
-        let mut mp = Multipart::from_request(req, &()).await.map_err(|e| ApiError::bad("invalid-multipart", e.body_text()))?;
+    let staged = if content_type
+        .as_deref()
+        .is_some_and(|t| t.starts_with("multipart/form-data"))
+    {
+        let mut mp = Multipart::from_request(req, &())
+            .await
+            .map_err(|e| ApiError::bad("invalid-multipart", e.body_text()))?;
         let mut cloud = None;
-        while let Some(field) = mp.next_field().await.map_err(|e| ApiError::bad("invalid-multipart", e.body_text()))? {
+        while let Some(field) = mp
+            .next_field()
+            .await
+            .map_err(|e| ApiError::bad("invalid-multipart", e.body_text()))?
+        {
             match field.name() {
                 Some("cloud") => cloud = Some(stage_stream(&app, field.boxed()).await?),
                 Some("spec") => {
-                    let text = field.bytes().await.map_err(|e| ApiError::bad("invalid-multipart", e.body_text()))?;
+                    let text = field
+                        .bytes()
+                        .await
+                        .map_err(|e| ApiError::bad("invalid-multipart", e.body_text()))?;
                     spec = Some(parse_spec(&text)?);
                 }
                 _ => {}
             }
         }
-        cloud.ok_or_else(|| ApiError::bad("missing-cloud", "the multipart body has no 'cloud' part"))?
+        cloud.ok_or_else(|| {
+            ApiError::bad("missing-cloud", "the multipart body has no 'cloud' part")
+        })?
     } else {
         stage_stream(&app, req.into_body().into_data_stream()).await?
     };
     let spec = spec.ok_or_else(|| {
-        ApiError::bad("missing-spec", "no pipeline given; pass ?pipeline=normals,project or a multipart 'spec' part")
+        ApiError::bad(
+            "missing-spec",
+            "no pipeline given; pass ?pipeline=normals,project or a multipart 'spec' part",
+        )
     })?;
     if spec.pipeline.is_empty() {
-        return Err(ApiError::bad("invalid-spec", "the pipeline is empty; name at least one stage"));
+        return Err(ApiError::bad(
+            "invalid-spec",
+            "the pipeline is empty; name at least one stage",
+        ));
     }
     let (staged, bytes) = staged;
     if bytes == 0 {
@@ -278,7 +332,11 @@ async fn submit_job(State(app): State<Arc<App>>, Query(q): Query<SubmitQuery>, r
     let input = app.blobs.staging().join(format!("input-{id}.ply"));
     let (max_points, layout) = (app.config.max_points, q.layout.unwrap_or_default());
     let src = staged.path.clone();
-    let fmt_q = SubmitQuery { pipeline: None, format: q.format, layout: q.layout };
+    let fmt_q = SubmitQuery {
+        pipeline: None,
+        format: q.format,
+        layout: q.layout,
+    };
     let ct = content_type.clone();
     let dst = input.clone();
     let points = tokio::task::spawn_blocking(move || -> Result<usize, ApiError> {
@@ -289,22 +347,34 @@ async fn submit_job(State(app): State<Arc<App>>, Query(q): Query<SubmitQuery>, r
             UploadFormat::Bin => io::bin::parse(&data, layout),
             UploadFormat::Xyz => io::xyz::parse(&data),
         };
-        let mut cloud = parsed.map_err(|e| ApiError::bad("invalid-cloud", format!("{fmt:?} upload: {e}")))?;
-        cloud.validate(NonFinitePolicy::Error).map_err(|e| ApiError::bad("invalid-cloud", e.to_string()))?;
+        let mut cloud =
+            parsed.map_err(|e| ApiError::bad("invalid-cloud", format!("{fmt:?} upload: {e}")))?;
+        cloud
+            .validate(NonFinitePolicy::Error)
+            .map_err(|e| ApiError::bad("invalid-cloud", e.to_string()))?;
         if cloud.is_empty() {
             return Err(ApiError::bad("invalid-cloud", "the cloud has no points"));
         }
         if cloud.len() > max_points {
-            return Err(ApiError::TooLarge(format!("the cloud has {} points, over the limit of {max_points} (--max-points)", cloud.len())));
+            return Err(ApiError::TooLarge(format!(
+                "the cloud has {} points, over the limit of {max_points} (--max-points)",
+                cloud.len()
+            )));
         }
-        std::fs::write(&dst, io::ply::to_bytes(&cloud, false)).map_err(|e| ApiError::Internal(format!("staging: {e}")))?;
+        std::fs::write(&dst, io::ply::to_bytes(&cloud, false))
+            .map_err(|e| ApiError::Internal(format!("staging: {e}")))?;
         Ok(cloud.len())
     })
     .await
     .map_err(|e| ApiError::Internal(e.to_string()))?;
-    let _cleanup = Staged { path: input.clone() };
+    let _cleanup = Staged {
+        path: input.clone(),
+    };
     let points = points?;
-    app.blobs.put_file(&BlobKey::new(BlobKind::Input, id), &input).await.map_err(|e| ApiError::Internal(e.to_string()))?;
+    app.blobs
+        .put_file(&BlobKey::new(BlobKind::Input, id), &input)
+        .await
+        .map_err(|e| ApiError::Internal(e.to_string()))?;
     let job = JobRecord {
         id: id.to_string(),
         state: JobState::Queued,
@@ -347,13 +417,19 @@ async fn find(app: &App, id: &str) -> Result<JobRecord, ApiError> {
     let Ok(uuid) = uuid::Uuid::parse_str(id) else {
         return Err(ApiError::NotFound(id.chars().take(64).collect()));
     };
-    app.store.get(&uuid.to_string()).await?.ok_or_else(|| ApiError::NotFound(uuid.to_string()))
+    app.store
+        .get(&uuid.to_string())
+        .await?
+        .ok_or_else(|| ApiError::NotFound(uuid.to_string()))
 }
 
 /// Get a job's state and progress.
 #[utoipa::path(get, path = "/v1/jobs/{id}", params(("id" = String, Path, description = "Job id")),
     responses((status = 200, body = JobView), (status = 404, body = Problem, content_type = "application/problem+json")), tag = "jobs")]
-async fn get_job(State(app): State<Arc<App>>, Path(id): Path<String>) -> Result<Json<JobView>, ApiError> {
+async fn get_job(
+    State(app): State<Arc<App>>,
+    Path(id): Path<String>,
+) -> Result<Json<JobView>, ApiError> {
     Ok(Json(view(&find(&app, &id).await?)))
 }
 
@@ -371,33 +447,67 @@ pub struct ListQuery {
 
 /// List jobs, newest first.
 #[utoipa::path(get, path = "/v1/jobs", params(ListQuery), responses((status = 200, body = JobList)), tag = "jobs")]
-async fn list_jobs(State(app): State<Arc<App>>, Query(q): Query<ListQuery>) -> Result<Json<JobList>, ApiError> {
+async fn list_jobs(
+    State(app): State<Arc<App>>,
+    Query(q): Query<ListQuery>,
+) -> Result<Json<JobList>, ApiError> {
     let limit = q.limit.unwrap_or(50).clamp(1, 500);
     let offset = q.offset.unwrap_or(0);
     let jobs = app.store.list(q.state, limit, offset).await?;
     let next_offset = (jobs.len() as u32 == limit).then_some(offset + limit);
-    Ok(Json(JobList { jobs: jobs.iter().map(view).collect(), next_offset }))
+    Ok(Json(JobList {
+        jobs: jobs.iter().map(view).collect(),
+        next_offset,
+    }))
 }
 
 /// Cancel a queued or running job, or delete an ended job and its files.
 #[utoipa::path(delete, path = "/v1/jobs/{id}", params(("id" = String, Path, description = "Job id")),
     responses((status = 200, description = "Queued job cancelled", body = JobView), (status = 202, description = "Cancellation requested; the job stops at its next chunk", body = JobView),
         (status = 204, description = "Ended job deleted"), (status = 404, body = Problem, content_type = "application/problem+json")), tag = "jobs")]
-async fn delete_job(State(app): State<Arc<App>>, Path(id): Path<String>) -> Result<Response, ApiError> {
+async fn delete_job(
+    State(app): State<Arc<App>>,
+    Path(id): Path<String>,
+) -> Result<Response, ApiError> {
     let job = find(&app, &id).await?;
     match job.state {
         JobState::Queued => {
-            let f = JobFailure { code: "cancelled".into(), message: "cancelled by a client".into() };
-            if app.store.finish(&job.id, JobState::Cancelled, Some(&f), None, now_ms()).await? {
-                app.metrics.jobs_finished.with_label_values(&["cancelled"]).inc();
-                app.hub.publish(&job.id, job.attempts, "state", serde_json::json!({"state": "cancelled"}));
-                app.hub.publish(&job.id, job.attempts, "done", serde_json::json!({"state": "cancelled", "error": f}));
+            let f = JobFailure {
+                code: "cancelled".into(),
+                message: "cancelled by a client".into(),
+            };
+            if app
+                .store
+                .finish(&job.id, JobState::Cancelled, Some(&f), None, now_ms())
+                .await?
+            {
+                app.metrics
+                    .jobs_finished
+                    .with_label_values(&["cancelled"])
+                    .inc();
+                app.hub.publish(
+                    &job.id,
+                    job.attempts,
+                    "state",
+                    serde_json::json!({"state": "cancelled"}),
+                );
+                app.hub.publish(
+                    &job.id,
+                    job.attempts,
+                    "done",
+                    serde_json::json!({"state": "cancelled", "error": f}),
+                );
                 worker::refresh_queue_depth(&app).await;
             }
             Ok(Json(view(&find(&app, &id).await?)).into_response())
         }
         JobState::Running => {
-            if let Some(p) = app.running.lock().unwrap_or_else(|p| p.into_inner()).get(&job.id) {
+            if let Some(p) = app
+                .running
+                .lock()
+                .unwrap_or_else(|p| p.into_inner())
+                .get(&job.id)
+            {
                 p.cancel();
             }
             Ok((StatusCode::ACCEPTED, Json(view(&job))).into_response())
@@ -436,43 +546,78 @@ pub struct ResultQuery {
 #[utoipa::path(get, path = "/v1/jobs/{id}/result", params(("id" = String, Path, description = "Job id"), ResultQuery),
     responses((status = 200, description = "The result cloud", content_type = "application/ply"), (status = 404, body = Problem, content_type = "application/problem+json"),
         (status = 409, description = "Not succeeded (yet)", body = Problem, content_type = "application/problem+json")), tag = "jobs")]
-async fn get_result(State(app): State<Arc<App>>, Path(id): Path<String>, Query(q): Query<ResultQuery>) -> Result<Response, ApiError> {
+async fn get_result(
+    State(app): State<Arc<App>>,
+    Path(id): Path<String>,
+    Query(q): Query<ResultQuery>,
+) -> Result<Response, ApiError> {
     let job = find(&app, &id).await?;
     if job.state != JobState::Succeeded {
-        return Err(ApiError::Conflict(format!("job {} is {}; the result exists once it has succeeded", job.id, job.state.as_str())));
+        return Err(ApiError::Conflict(format!(
+            "job {} is {}; the result exists once it has succeeded",
+            job.id,
+            job.state.as_str()
+        )));
     }
     let uuid = uuid::Uuid::parse_str(&job.id).map_err(|e| ApiError::Internal(e.to_string()))?;
-    let bytes = app.blobs.get(&BlobKey::new(BlobKind::Result, uuid)).await.map_err(|e| ApiError::Internal(e.to_string()))?;
+    let bytes = app
+        .blobs
+        .get(&BlobKey::new(BlobKind::Result, uuid))
+        .await
+        .map_err(|e| ApiError::Internal(e.to_string()))?;
     let fmt = q.format.unwrap_or_default();
     let (body, ctype) = match fmt {
         ResultFormat::Ply => (bytes, "application/ply"),
-        other => tokio::task::spawn_blocking(move || -> Result<(Vec<u8>, &'static str), ApiError> {
-            let cloud = io::ply::parse(&bytes).map_err(ApiError::Internal)?.cloud;
-            Ok(match other {
-                ResultFormat::PlyAscii => (io::ply::to_bytes(&cloud, true), "application/ply"),
-                ResultFormat::Bin => {
-                    let layout = if cloud.normals.is_some() { BinLayout::Xyzn } else { BinLayout::Xyz };
-                    (io::bin::to_bytes(&cloud, layout).map_err(ApiError::Internal)?, "application/octet-stream")
-                }
-                _ => (io::xyz::to_bytes(&cloud).map_err(|e| ApiError::bad("unsupported-format", e))?, "text/plain"),
+        other => {
+            tokio::task::spawn_blocking(move || -> Result<(Vec<u8>, &'static str), ApiError> {
+                let cloud = io::ply::parse(&bytes).map_err(ApiError::Internal)?.cloud;
+                Ok(match other {
+                    ResultFormat::PlyAscii => (io::ply::to_bytes(&cloud, true), "application/ply"),
+                    ResultFormat::Bin => {
+                        let layout = if cloud.normals.is_some() {
+                            BinLayout::Xyzn
+                        } else {
+                            BinLayout::Xyz
+                        };
+                        (
+                            io::bin::to_bytes(&cloud, layout).map_err(ApiError::Internal)?,
+                            "application/octet-stream",
+                        )
+                    }
+                    _ => (
+                        io::xyz::to_bytes(&cloud)
+                            .map_err(|e| ApiError::bad("unsupported-format", e))?,
+                        "text/plain",
+                    ),
+                })
             })
-        })
-        .await
-        .map_err(|e| ApiError::Internal(e.to_string()))??,
+            .await
+            .map_err(|e| ApiError::Internal(e.to_string()))??
+        }
     };
     Ok(([(header::CONTENT_TYPE, ctype)], body).into_response())
 }
 
 fn sse(e: &Event) -> SseEvent {
-    SseEvent::default().id(e.id.to_string()).event(e.kind).data(e.data.to_string())
+    SseEvent::default()
+        .id(e.id.to_string())
+        .event(e.kind)
+        .data(e.data.to_string())
 }
 
 /// Follow a job: `progress` {stage, progress}, `state` {state} and a final `done` {state, error}.
 #[utoipa::path(get, path = "/v1/jobs/{id}/events", params(("id" = String, Path, description = "Job id"), ("Last-Event-ID" = Option<String>, Header, description = "Replay events after this id")),
     responses((status = 200, description = "Server-sent events", content_type = "text/event-stream"), (status = 404, body = Problem, content_type = "application/problem+json")), tag = "jobs")]
-async fn job_events(State(app): State<Arc<App>>, Path(id): Path<String>, headers: HeaderMap) -> Result<Sse<impl Stream<Item = Result<SseEvent, Infallible>>>, ApiError> {
+async fn job_events(
+    State(app): State<Arc<App>>,
+    Path(id): Path<String>,
+    headers: HeaderMap,
+) -> Result<Sse<impl Stream<Item = Result<SseEvent, Infallible>>>, ApiError> {
     let job = find(&app, &id).await?;
-    let after = headers.get("last-event-id").and_then(|v| v.to_str().ok()).and_then(|v| v.trim().parse::<u64>().ok());
+    let after = headers
+        .get("last-event-id")
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.trim().parse::<u64>().ok());
     let (past, rx) = app.hub.subscribe(&job.id, job.attempts, after);
     // Re-read after subscribing, so an end between the two reads is not missed.
     let job = find(&app, &id).await?;
@@ -481,34 +626,53 @@ async fn job_events(State(app): State<Arc<App>>, Path(id): Path<String>, headers
     let stream: futures::stream::BoxStream<'static, Result<SseEvent, Infallible>> = if ended {
         futures::stream::iter(first.into_iter().map(Ok)).boxed()
     } else if job.state.is_final() {
-        let next = app.hub.next_id(&job.id, job.attempts).max(after.map_or(0, |a| a + 1));
+        let next = app
+            .hub
+            .next_id(&job.id, job.attempts)
+            .max(after.map_or(0, |a| a + 1));
         let state = serde_json::json!({"state": job.state.as_str()});
         let done = serde_json::json!({"state": job.state.as_str(), "error": job.error});
-        first.push(SseEvent::default().id(next.to_string()).event("state").data(state.to_string()));
-        first.push(SseEvent::default().id((next + 1).to_string()).event("done").data(done.to_string()));
+        first.push(
+            SseEvent::default()
+                .id(next.to_string())
+                .event("state")
+                .data(state.to_string()),
+        );
+        first.push(
+            SseEvent::default()
+                .id((next + 1).to_string())
+                .event("done")
+                .data(done.to_string()),
+        );
         futures::stream::iter(first.into_iter().map(Ok)).boxed()
     } else {
         let snapshot = serde_json::json!({"state": job.state.as_str(), "stage": job.stage, "progress": job.progress});
         if after.is_none() && past.is_empty() {
-            first.push(SseEvent::default().event("state").data(snapshot.to_string()));
+            first.push(
+                SseEvent::default()
+                    .event("state")
+                    .data(snapshot.to_string()),
+            );
         }
-        let live = futures::stream::unfold(rx, |mut rx| async move {
+        // Ends right after `done`, without waiting for another event.
+        let live = futures::stream::unfold((rx, false), |(mut rx, finished)| async move {
+            if finished {
+                return None;
+            }
             loop {
                 match rx.recv().await {
-                    Ok(e) => return Some((e, rx)),
+                    Ok(e) => {
+                        let last = e.kind == "done";
+                        return Some((Ok(sse(&e)), (rx, last)));
+                    }
                     Err(tokio::sync::broadcast::error::RecvError::Lagged(_)) => continue,
                     Err(_) => return None,
                 }
             }
         });
-        let live = live.scan(false, |done, e| {
-            if *done {
-                return futures::future::ready(None);
-            }
-            *done = e.kind == "done";
-            futures::future::ready(Some(Ok(sse(&e))))
-        });
-        futures::stream::iter(first.into_iter().map(Ok)).chain(live).boxed()
+        futures::stream::iter(first.into_iter().map(Ok))
+            .chain(live)
+            .boxed()
     };
     Ok(Sse::new(stream).keep_alive(KeepAlive::new().interval(std::time::Duration::from_secs(15))))
 }
@@ -534,9 +698,23 @@ async fn readyz(State(app): State<Arc<App>>) -> Response {
     match (store, blobs) {
         (Ok(()), Ok(())) => "ready".into_response(),
         (s, b) => {
-            let detail = [s.err(), b.err()].into_iter().flatten().collect::<Vec<_>>().join("; ");
-            let p = Problem { code: "not-ready".into(), title: "Service Unavailable".into(), status: 503, detail };
-            (StatusCode::SERVICE_UNAVAILABLE, [(header::CONTENT_TYPE, "application/problem+json")], serde_json::to_string(&p).unwrap_or_default()).into_response()
+            let detail = [s.err(), b.err()]
+                .into_iter()
+                .flatten()
+                .collect::<Vec<_>>()
+                .join("; ");
+            let p = Problem {
+                code: "not-ready".into(),
+                title: "Service Unavailable".into(),
+                status: 503,
+                detail,
+            };
+            (
+                StatusCode::SERVICE_UNAVAILABLE,
+                [(header::CONTENT_TYPE, "application/problem+json")],
+                serde_json::to_string(&p).unwrap_or_default(),
+            )
+                .into_response()
         }
     }
 }
@@ -544,15 +722,28 @@ async fn readyz(State(app): State<Arc<App>>) -> Response {
 /// Prometheus metrics.
 #[utoipa::path(get, path = "/metrics", responses((status = 200, description = "Prometheus text format", body = String)), tag = "ops")]
 async fn metrics(State(app): State<Arc<App>>) -> Response {
-    ([(header::CONTENT_TYPE, "text/plain; version=0.0.4")], app.metrics.render()).into_response()
+    (
+        [(header::CONTENT_TYPE, "text/plain; version=0.0.4")],
+        app.metrics.render(),
+    )
+        .into_response()
 }
 
 async fn track(State(app): State<Arc<App>>, req: Request, next: Next) -> Response {
-    let route = req.extensions().get::<MatchedPath>().map_or("unmatched".to_string(), |m| m.as_str().to_string());
+    let route = req
+        .extensions()
+        .get::<MatchedPath>()
+        .map_or("unmatched".to_string(), |m| m.as_str().to_string());
     let t = Instant::now();
     let res = next.run(req).await;
-    app.metrics.http_duration.with_label_values(&[&route]).observe(t.elapsed().as_secs_f64());
-    app.metrics.http_requests.with_label_values(&[&route, res.status().as_str()]).inc();
+    app.metrics
+        .http_duration
+        .with_label_values(&[&route])
+        .observe(t.elapsed().as_secs_f64());
+    app.metrics
+        .http_requests
+        .with_label_values(&[&route, res.status().as_str()])
+        .inc();
     res
 }
 
@@ -568,7 +759,9 @@ fn routers() -> Routers {
         .routes(routes!(readyz))
         .routes(routes!(metrics))
         .split_for_parts();
-    let (streaming, spec2) = OpenApiRouter::new().routes(routes!(job_events)).split_for_parts();
+    let (streaming, spec2) = OpenApiRouter::new()
+        .routes(routes!(job_events))
+        .split_for_parts();
     spec.merge(spec2);
     (plain, streaming, spec)
 }
@@ -584,11 +777,22 @@ pub fn router(app: Arc<App>) -> Router {
     let spec_json = spec.to_pretty_json().unwrap_or_default();
     let plain = plain
         .layer(axum::extract::DefaultBodyLimit::disable())
-        .layer(TimeoutLayer::with_status_code(StatusCode::REQUEST_TIMEOUT, app.config.request_timeout));
+        .layer(TimeoutLayer::with_status_code(
+            StatusCode::REQUEST_TIMEOUT,
+            app.config.request_timeout,
+        ));
     plain
         .merge(streaming)
-        .route("/openapi.json", axum::routing::get(move || async move { ([(header::CONTENT_TYPE, "application/json")], spec_json) }))
-        .layer(middleware::from_fn_with_state(app.clone(), auth::require_token))
+        .route(
+            "/openapi.json",
+            axum::routing::get(move || async move {
+                ([(header::CONTENT_TYPE, "application/json")], spec_json)
+            }),
+        )
+        .layer(middleware::from_fn_with_state(
+            app.clone(),
+            auth::require_token,
+        ))
         .layer(middleware::from_fn_with_state(app.clone(), track))
         .with_state(app)
 }
@@ -597,4 +801,30 @@ pub fn router(app: Arc<App>) -> Router {
 pub fn write_openapi(path: &FsPath) -> std::io::Result<()> {
     let json = openapi().to_pretty_json().map_err(std::io::Error::other)?;
     std::fs::write(path, json + "\n")
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn committed_openapi_matches_the_code() {
+        let committed = include_str!("../../openapi/openapi.json");
+        let now = super::openapi().to_pretty_json().unwrap();
+        assert_eq!(
+            committed.trim(),
+            now.trim(),
+            "openapi/openapi.json is stale: run `crease openapi -o openapi/openapi.json`"
+        );
+    }
+
+    #[test]
+    fn shorthand_names_the_unknown_stage() {
+        let e = super::shorthand("normals, smooth-it")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("smooth-it"), "{e}");
+        assert_eq!(
+            super::shorthand("normals,project").unwrap().pipeline.len(),
+            2
+        );
+    }
 }

@@ -13,7 +13,9 @@ use super::App;
 
 /// True when `presented` equals one of `tokens`; every token is compared.
 pub fn token_ok(tokens: &[String], presented: &[u8]) -> bool {
-    tokens.iter().fold(false, |ok, t| ok | bool::from(t.as_bytes().ct_eq(presented)))
+    tokens.iter().fold(false, |ok, t| {
+        ok | bool::from(t.as_bytes().ct_eq(presented))
+    })
 }
 
 /// Rejects requests without a valid token, except the routes configured as public.

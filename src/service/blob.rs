@@ -86,9 +86,17 @@ async fn sync_dir(dir: &Path) -> std::io::Result<()> {
 #[async_trait]
 impl BlobStore for LocalBlobs {
     async fn put_file(&self, key: &BlobKey, src: &Path) -> Result<(), BlobError> {
-        let err = |source| BlobError::Io { key: key.rel(), source };
+        let err = |source| BlobError::Io {
+            key: key.rel(),
+            source,
+        };
         let dst = self.root.join(key.rel());
-        tokio::fs::File::open(src).await.map_err(err)?.sync_all().await.map_err(err)?;
+        tokio::fs::File::open(src)
+            .await
+            .map_err(err)?
+            .sync_all()
+            .await
+            .map_err(err)?;
         tokio::fs::rename(src, &dst).await.map_err(err)?;
         if let Some(parent) = dst.parent() {
             sync_dir(parent).await.map_err(err)?;
@@ -97,12 +105,20 @@ impl BlobStore for LocalBlobs {
     }
 
     async fn get(&self, key: &BlobKey) -> Result<Vec<u8>, BlobError> {
-        tokio::fs::read(self.root.join(key.rel())).await.map_err(|source| BlobError::Io { key: key.rel(), source })
+        tokio::fs::read(self.root.join(key.rel()))
+            .await
+            .map_err(|source| BlobError::Io {
+                key: key.rel(),
+                source,
+            })
     }
 
     async fn delete(&self, key: &BlobKey) -> Result<(), BlobError> {
         match tokio::fs::remove_file(self.root.join(key.rel())).await {
-            Err(e) if e.kind() != std::io::ErrorKind::NotFound => Err(BlobError::Io { key: key.rel(), source: e }),
+            Err(e) if e.kind() != std::io::ErrorKind::NotFound => Err(BlobError::Io {
+                key: key.rel(),
+                source: e,
+            }),
             _ => Ok(()),
         }
     }
@@ -113,7 +129,10 @@ impl BlobStore for LocalBlobs {
 
     async fn ping(&self) -> Result<(), BlobError> {
         let p = self.staging.join(".ping");
-        let err = |source| BlobError::Io { key: ".ping".into(), source };
+        let err = |source| BlobError::Io {
+            key: ".ping".into(),
+            source,
+        };
         tokio::fs::write(&p, b"ok").await.map_err(err)?;
         tokio::fs::remove_file(&p).await.map_err(err)
     }

@@ -48,7 +48,11 @@ impl Hub {
     pub fn publish(&self, job: &str, attempt: u32, kind: &'static str, data: Value) {
         self.with(job, attempt, |ch| {
             ch.next = ch.next.max((attempt as u64) << 32) + 1;
-            let ev = Event { id: ch.next, kind, data };
+            let ev = Event {
+                id: ch.next,
+                kind,
+                data,
+            };
             if ch.log.len() >= MAX_LOG {
                 if let Some(i) = ch.log.iter().position(|e| e.kind == "progress") {
                     ch.log.remove(i);
@@ -62,9 +66,19 @@ impl Hub {
     }
 
     /// Events after `after`, and a receiver for later ones.
-    pub fn subscribe(&self, job: &str, attempt: u32, after: Option<u64>) -> (Vec<Event>, broadcast::Receiver<Event>) {
+    pub fn subscribe(
+        &self,
+        job: &str,
+        attempt: u32,
+        after: Option<u64>,
+    ) -> (Vec<Event>, broadcast::Receiver<Event>) {
         self.with(job, attempt, |ch| {
-            let past = ch.log.iter().filter(|e| after.is_none_or(|a| e.id > a)).cloned().collect();
+            let past = ch
+                .log
+                .iter()
+                .filter(|e| after.is_none_or(|a| e.id > a))
+                .cloned()
+                .collect();
             (past, ch.tx.subscribe())
         })
     }
@@ -76,6 +90,9 @@ impl Hub {
 
     /// Drops the channel of a deleted job.
     pub fn forget(&self, job: &str) {
-        self.jobs.lock().unwrap_or_else(|p| p.into_inner()).remove(job);
+        self.jobs
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .remove(job);
     }
 }

@@ -1,6 +1,8 @@
 //! Prometheus metrics; names are constants so dashboards and tests agree.
 
-use prometheus::{Histogram, HistogramOpts, HistogramVec, IntCounter, IntCounterVec, IntGauge, Opts, Registry};
+use prometheus::{
+    Histogram, HistogramOpts, HistogramVec, IntCounter, IntCounterVec, IntGauge, Opts, Registry,
+};
 
 /// Jobs accepted.
 pub const JOBS_SUBMITTED: &str = "crease_jobs_submitted_total";
@@ -50,19 +52,34 @@ impl Metrics {
     /// Creates and registers every metric.
     pub fn new() -> Result<Self, prometheus::Error> {
         let registry = Registry::new();
-        let secs = vec![0.01, 0.05, 0.1, 0.5, 1.0, 5.0, 10.0, 30.0, 60.0, 300.0, 900.0];
+        let secs = vec![
+            0.01, 0.05, 0.1, 0.5, 1.0, 5.0, 10.0, 30.0, 60.0, 300.0, 900.0,
+        ];
         let m = Self {
             jobs_submitted: IntCounter::new(JOBS_SUBMITTED, "Jobs accepted")?,
-            jobs_finished: IntCounterVec::new(Opts::new(JOBS_FINISHED, "Jobs ended, by state"), &["state"])?,
-            job_duration: HistogramVec::new(HistogramOpts::new(JOB_DURATION, "Job wall time").buckets(secs.clone()), &["pipeline"])?,
-            stage_duration: HistogramVec::new(HistogramOpts::new(STAGE_DURATION, "Stage wall time").buckets(secs), &["stage"])?,
+            jobs_finished: IntCounterVec::new(
+                Opts::new(JOBS_FINISHED, "Jobs ended, by state"),
+                &["state"],
+            )?,
+            job_duration: HistogramVec::new(
+                HistogramOpts::new(JOB_DURATION, "Job wall time").buckets(secs.clone()),
+                &["pipeline"],
+            )?,
+            stage_duration: HistogramVec::new(
+                HistogramOpts::new(STAGE_DURATION, "Stage wall time").buckets(secs),
+                &["stage"],
+            )?,
             queue_depth: IntGauge::new(QUEUE_DEPTH, "Jobs waiting")?,
             workers_busy: IntGauge::new(WORKERS_BUSY, "Workers running a job")?,
             points_processed: IntCounter::new(POINTS_PROCESSED, "Input points of finished jobs")?,
-            http_requests: IntCounterVec::new(Opts::new(HTTP_REQUESTS, "HTTP requests"), &["route", "status"])?,
+            http_requests: IntCounterVec::new(
+                Opts::new(HTTP_REQUESTS, "HTTP requests"),
+                &["route", "status"],
+            )?,
             http_duration: HistogramVec::new(
-                HistogramOpts::new(HTTP_DURATION, "HTTP latency")
-                    .buckets(vec![0.0005, 0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 1.0, 5.0]),
+                HistogramOpts::new(HTTP_DURATION, "HTTP latency").buckets(vec![
+                    0.0005, 0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 1.0, 5.0,
+                ]),
                 &["route"],
             )?,
             registry,
@@ -82,7 +99,8 @@ impl Metrics {
     /// The text exposition of every metric.
     pub fn render(&self) -> String {
         let enc = prometheus::TextEncoder::new();
-        enc.encode_to_string(&self.registry.gather()).unwrap_or_default()
+        enc.encode_to_string(&self.registry.gather())
+            .unwrap_or_default()
     }
 }
 

@@ -27,13 +27,19 @@ use crate::progress::Progress;
 pub enum ServeError {
     /// The data dir cannot be used.
     #[error("data dir {path}: {source}; pass a writable --data-dir")]
-    DataDir { path: PathBuf, source: std::io::Error },
+    DataDir {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     /// The job store failed to open.
     #[error("job store: {0}")]
     Store(#[from] store::StoreError),
     /// The listen address is unavailable.
     #[error("cannot listen on {addr}: {source}; pick another --addr")]
-    Bind { addr: SocketAddr, source: std::io::Error },
+    Bind {
+        addr: SocketAddr,
+        source: std::io::Error,
+    },
     /// The token file cannot be read or is empty.
     #[error("token file {path}: {message}")]
     Tokens { path: PathBuf, message: String },
@@ -94,19 +100,30 @@ pub struct App {
 
 /// Milliseconds since the Unix epoch.
 pub fn now_ms() -> i64 {
-    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_millis() as i64)
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_millis() as i64)
 }
 
 /// Opens the stores, re-queues jobs a crash left running, starts the workers and serves.
 pub async fn serve(config: Config) -> Result<(), ServeError> {
-    std::fs::create_dir_all(&config.data_dir).map_err(|source| ServeError::DataDir { path: config.data_dir.clone(), source })?;
+    std::fs::create_dir_all(&config.data_dir).map_err(|source| ServeError::DataDir {
+        path: config.data_dir.clone(),
+        source,
+    })?;
     let store = Arc::new(store::SqliteStore::open(&config.data_dir).await?);
-    let blobs = Arc::new(
-        blob::LocalBlobs::open(&config.data_dir).map_err(|source| ServeError::DataDir { path: config.data_dir.clone(), source })?,
-    );
+    let blobs = Arc::new(blob::LocalBlobs::open(&config.data_dir).map_err(|source| {
+        ServeError::DataDir {
+            path: config.data_dir.clone(),
+            source,
+        }
+    })?);
     let requeued = store::JobStore::requeue_running(store.as_ref()).await?;
     if requeued > 0 {
-        tracing::warn!(requeued, "re-queued jobs that were running when the service stopped");
+        tracing::warn!(
+            requeued,
+            "re-queued jobs that were running when the service stopped"
+        );
     }
     let app = Arc::new(App {
         store,
@@ -122,7 +139,12 @@ pub async fn serve(config: Config) -> Result<(), ServeError> {
         tokio::spawn(worker::run(app.clone(), n));
     }
     tokio::spawn(worker::reaper(app.clone()));
-    let listener = tokio::net::TcpListener::bind(config.addr).await.map_err(|source| ServeError::Bind { addr: config.addr, source })?;
+    let listener = tokio::net::TcpListener::bind(config.addr)
+        .await
+        .map_err(|source| ServeError::Bind {
+            addr: config.addr,
+            source,
+        })?;
     let local = listener.local_addr().map_err(ServeError::Server)?;
     // Tests and scripts read this line to find the port when --addr ends in :0.
     println!("crease listening on http://{local}");

@@ -8,7 +8,10 @@ use std::time::Duration;
 
 use async_trait::async_trait;
 use serde::{Deserialize, Serialize};
-use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions, SqliteRow, SqliteSynchronous};
+use sqlx::sqlite::{
+    SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions, SqliteRow,
+    SqliteSynchronous,
+};
 use sqlx::Row;
 use thiserror::Error;
 use utoipa::ToSchema;
@@ -56,7 +59,10 @@ impl JobState {
 
     /// True for succeeded, failed and cancelled.
     pub fn is_final(self) -> bool {
-        matches!(self, JobState::Succeeded | JobState::Failed | JobState::Cancelled)
+        matches!(
+            self,
+            JobState::Succeeded | JobState::Failed | JobState::Cancelled
+        )
     }
 }
 
@@ -69,7 +75,11 @@ impl FromStr for JobState {
             "succeeded" => JobState::Succeeded,
             "failed" => JobState::Failed,
             "cancelled" => JobState::Cancelled,
-            _ => return Err(format!("unknown state '{s}'; use queued, running, succeeded, failed or cancelled")),
+            _ => {
+                return Err(format!(
+                    "unknown state '{s}'; use queued, running, succeeded, failed or cancelled"
+                ))
+            }
         })
     }
 }
@@ -132,7 +142,12 @@ pub trait JobStore: Send + Sync {
     /// The job with `id`.
     async fn get(&self, id: &str) -> Result<Option<JobRecord>, StoreError>;
     /// Jobs newest first, optionally of one state.
-    async fn list(&self, state: Option<JobState>, limit: u32, offset: u32) -> Result<Vec<JobRecord>, StoreError>;
+    async fn list(
+        &self,
+        state: Option<JobState>,
+        limit: u32,
+        offset: u32,
+    ) -> Result<Vec<JobRecord>, StoreError>;
     /// Number of jobs in `state`.
     async fn count(&self, state: JobState) -> Result<u64, StoreError>;
     /// Moves the oldest queued job to running and returns it.
@@ -140,7 +155,14 @@ pub trait JobStore: Send + Sync {
     /// Records progress of a running job.
     async fn set_progress(&self, id: &str, stage: &str, progress: f32) -> Result<(), StoreError>;
     /// Ends a queued or running job; false if it had already ended.
-    async fn finish(&self, id: &str, state: JobState, error: Option<&JobFailure>, result_points: Option<u64>, now_ms: i64) -> Result<bool, StoreError>;
+    async fn finish(
+        &self,
+        id: &str,
+        state: JobState,
+        error: Option<&JobFailure>,
+        result_points: Option<u64>,
+        now_ms: i64,
+    ) -> Result<bool, StoreError>;
     /// Deletes a job record.
     async fn delete(&self, id: &str) -> Result<(), StoreError>;
     /// Re-queues jobs left running by a crash; returns how many.
@@ -192,7 +214,10 @@ impl SqliteStore {
             .journal_mode(SqliteJournalMode::Wal)
             .synchronous(SqliteSynchronous::Full)
             .busy_timeout(Duration::from_secs(10));
-        let pool = SqlitePoolOptions::new().max_connections(4).connect_with(opts).await?;
+        let pool = SqlitePoolOptions::new()
+            .max_connections(4)
+            .connect_with(opts)
+            .await?;
         for stmt in SCHEMA.split(';').map(str::trim).filter(|s| !s.is_empty()) {
             sqlx::query(stmt).execute(&pool).await?;
         }
@@ -213,8 +238,13 @@ fn decode(row: &SqliteRow) -> Result<JobRecord, StoreError> {
         stage: row.try_get("stage")?,
         progress: row.try_get::<f64, _>("progress")? as f32,
         input_points: row.try_get::<i64, _>("input_points")? as u64,
-        result_points: row.try_get::<Option<i64>, _>("result_points")?.map(|v| v as u64),
-        error: code.map(|code| JobFailure { code, message: message.unwrap_or_default() }),
+        result_points: row
+            .try_get::<Option<i64>, _>("result_points")?
+            .map(|v| v as u64),
+        error: code.map(|code| JobFailure {
+            code,
+            message: message.unwrap_or_default(),
+        }),
         idempotency_key: row.try_get("idempotency_key")?,
         created_ms: row.try_get("created_ms")?,
         started_ms: row.try_get("started_ms")?,
@@ -231,7 +261,8 @@ impl JobStore for SqliteStore {
                 return Ok(existing);
             }
         }
-        let spec = serde_json::to_string(&job.spec).map_err(|e| StoreError::Corrupt(e.to_string()))?;
+        let spec =
+            serde_json::to_string(&job.spec).map_err(|e| StoreError::Corrupt(e.to_string()))?;
         sqlx::query("INSERT INTO jobs (id, state, spec, input_points, idempotency_key, created_ms) VALUES (?, ?, ?, ?, ?, ?)")
             .bind(&job.id)
             .bind(job.state.as_str())
@@ -245,25 +276,53 @@ impl JobStore for SqliteStore {
     }
 
     async fn by_idempotency_key(&self, key: &str) -> Result<Option<JobRecord>, StoreError> {
-        sqlx::query(concat!("SELECT ", cols!(), " FROM jobs WHERE idempotency_key = ?")).bind(key).fetch_optional(&self.pool).await?.as_ref().map(decode).transpose()
+        sqlx::query(concat!(
+            "SELECT ",
+            cols!(),
+            " FROM jobs WHERE idempotency_key = ?"
+        ))
+        .bind(key)
+        .fetch_optional(&self.pool)
+        .await?
+        .as_ref()
+        .map(decode)
+        .transpose()
     }
 
     async fn get(&self, id: &str) -> Result<Option<JobRecord>, StoreError> {
-        sqlx::query(concat!("SELECT ", cols!(), " FROM jobs WHERE id = ?")).bind(id).fetch_optional(&self.pool).await?.as_ref().map(decode).transpose()
+        sqlx::query(concat!("SELECT ", cols!(), " FROM jobs WHERE id = ?"))
+            .bind(id)
+            .fetch_optional(&self.pool)
+            .await?
+            .as_ref()
+            .map(decode)
+            .transpose()
     }
 
-    async fn list(&self, state: Option<JobState>, limit: u32, offset: u32) -> Result<Vec<JobRecord>, StoreError> {
-        let rows = sqlx::query(concat!("SELECT ", cols!(), " FROM jobs WHERE (?1 IS NULL OR state = ?1) ORDER BY seq DESC LIMIT ?2 OFFSET ?3"))
-            .bind(state.map(JobState::as_str))
-            .bind(limit as i64)
-            .bind(offset as i64)
-            .fetch_all(&self.pool)
-            .await?;
+    async fn list(
+        &self,
+        state: Option<JobState>,
+        limit: u32,
+        offset: u32,
+    ) -> Result<Vec<JobRecord>, StoreError> {
+        let rows = sqlx::query(concat!(
+            "SELECT ",
+            cols!(),
+            " FROM jobs WHERE (?1 IS NULL OR state = ?1) ORDER BY seq DESC LIMIT ?2 OFFSET ?3"
+        ))
+        .bind(state.map(JobState::as_str))
+        .bind(limit as i64)
+        .bind(offset as i64)
+        .fetch_all(&self.pool)
+        .await?;
         rows.iter().map(decode).collect()
     }
 
     async fn count(&self, state: JobState) -> Result<u64, StoreError> {
-        let row = sqlx::query("SELECT COUNT(*) AS n FROM jobs WHERE state = ?").bind(state.as_str()).fetch_one(&self.pool).await?;
+        let row = sqlx::query("SELECT COUNT(*) AS n FROM jobs WHERE state = ?")
+            .bind(state.as_str())
+            .fetch_one(&self.pool)
+            .await?;
         Ok(row.try_get::<i64, _>("n")? as u64)
     }
 
@@ -275,7 +334,13 @@ impl JobStore for SqliteStore {
             "RETURNING ",
             cols!()
         );
-        sqlx::query(q).bind(now_ms).fetch_optional(&self.pool).await?.as_ref().map(decode).transpose()
+        sqlx::query(q)
+            .bind(now_ms)
+            .fetch_optional(&self.pool)
+            .await?
+            .as_ref()
+            .map(decode)
+            .transpose()
     }
 
     async fn set_progress(&self, id: &str, stage: &str, progress: f32) -> Result<(), StoreError> {
@@ -288,7 +353,14 @@ impl JobStore for SqliteStore {
         Ok(())
     }
 
-    async fn finish(&self, id: &str, state: JobState, error: Option<&JobFailure>, result_points: Option<u64>, now_ms: i64) -> Result<bool, StoreError> {
+    async fn finish(
+        &self,
+        id: &str,
+        state: JobState,
+        error: Option<&JobFailure>,
+        result_points: Option<u64>,
+        now_ms: i64,
+    ) -> Result<bool, StoreError> {
         let r = sqlx::query(
             "UPDATE jobs SET state = ?, error_code = ?, error_message = ?, result_points = ?, finished_ms = ?,
              progress = CASE WHEN ? = 'succeeded' THEN 1 ELSE progress END
@@ -307,12 +379,18 @@ impl JobStore for SqliteStore {
     }
 
     async fn delete(&self, id: &str) -> Result<(), StoreError> {
-        sqlx::query("DELETE FROM jobs WHERE id = ?").bind(id).execute(&self.pool).await?;
+        sqlx::query("DELETE FROM jobs WHERE id = ?")
+            .bind(id)
+            .execute(&self.pool)
+            .await?;
         Ok(())
     }
 
     async fn requeue_running(&self) -> Result<u64, StoreError> {
-        let r = sqlx::query("UPDATE jobs SET state = 'queued', progress = 0 WHERE state = 'running'").execute(&self.pool).await?;
+        let r =
+            sqlx::query("UPDATE jobs SET state = 'queued', progress = 0 WHERE state = 'running'")
+                .execute(&self.pool)
+                .await?;
         Ok(r.rows_affected())
     }
 
@@ -321,7 +399,9 @@ impl JobStore for SqliteStore {
             .bind(before_ms)
             .fetch_all(&self.pool)
             .await?;
-        rows.iter().map(|r| r.try_get::<String, _>("id").map_err(StoreError::from)).collect()
+        rows.iter()
+            .map(|r| r.try_get::<String, _>("id").map_err(StoreError::from))
+            .collect()
     }
 
     async fn ping(&self) -> Result<(), StoreError> {
@@ -340,7 +420,9 @@ mod tests {
         JobRecord {
             id: id.into(),
             state: JobState::Queued,
-            spec: JobSpec { pipeline: vec![Stage::Normals { k: 30 }] },
+            spec: JobSpec {
+                pipeline: vec![Stage::Normals { k: 30 }],
+            },
             stage: None,
             progress: 0.0,
             input_points: 10,
@@ -360,7 +442,11 @@ mod tests {
         let s = SqliteStore::open(dir.path()).await.unwrap();
         s.insert(&job("a", Some("k1"))).await.unwrap();
         s.insert(&job("b", None)).await.unwrap();
-        assert_eq!(s.insert(&job("c", Some("k1"))).await.unwrap().id, "a", "idempotency key");
+        assert_eq!(
+            s.insert(&job("c", Some("k1"))).await.unwrap().id,
+            "a",
+            "idempotency key"
+        );
         assert_eq!(s.claim_next(5).await.unwrap().unwrap().id, "a");
         assert_eq!(s.claim_next(5).await.unwrap().unwrap().id, "b");
         assert!(s.claim_next(5).await.unwrap().is_none());
@@ -369,8 +455,16 @@ mod tests {
         assert_eq!(s.requeue_running().await.unwrap(), 2);
         let a = s.claim_next(6).await.unwrap().unwrap();
         assert_eq!((a.id.as_str(), a.attempts), ("a", 2));
-        assert!(s.finish("a", JobState::Succeeded, None, Some(10), 7).await.unwrap());
-        assert!(!s.finish("a", JobState::Failed, None, None, 8).await.unwrap(), "ended jobs stay ended");
+        assert!(s
+            .finish("a", JobState::Succeeded, None, Some(10), 7)
+            .await
+            .unwrap());
+        assert!(
+            !s.finish("a", JobState::Failed, None, None, 8)
+                .await
+                .unwrap(),
+            "ended jobs stay ended"
+        );
         assert_eq!(s.expired(8).await.unwrap(), vec!["a".to_string()]);
         assert_eq!(s.count(JobState::Queued).await.unwrap(), 1);
     }

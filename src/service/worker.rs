@@ -52,7 +52,10 @@ enum Outcome {
 }
 
 fn failure(code: &str, message: impl Into<String>) -> JobFailure {
-    JobFailure { code: code.into(), message: message.into() }
+    JobFailure {
+        code: code.into(),
+        message: message.into(),
+    }
 }
 
 async fn execute(app: &Arc<App>, job: JobRecord) {
@@ -61,25 +64,40 @@ async fn execute(app: &Arc<App>, job: JobRecord) {
         tracing::error!("stored job id is not a UUID");
         return;
     };
-    tracing::info!(attempt = job.attempts, points = job.input_points, "job started");
-    app.hub.publish(&job.id, job.attempts, "state", json!({"state": "running"}));
+    tracing::info!(
+        attempt = job.attempts,
+        points = job.input_points,
+        "job started"
+    );
+    app.hub
+        .publish(&job.id, job.attempts, "state", json!({"state": "running"}));
     // Progress is reported under the pipeline stage's name, not the step inside it.
     let current = Arc::new(std::sync::Mutex::new(String::new()));
+    let (tx, rx) = mpsc::unbounded_channel::<(String, f32)>();
+    let forwarder = tokio::spawn(forward_progress(
+        app.clone(),
+        job.id.clone(),
+        job.attempts,
+        rx,
+    ));
     let progress = Progress::with_sink({
-        let (tx, rx) = mpsc::unbounded_channel::<(String, f32)>();
-        tokio::spawn(forward_progress(app.clone(), job.id.clone(), job.attempts, rx));
         let current = current.clone();
         Arc::new(move |_step: &str, f: f32| {
             let stage = current.lock().map(|s| s.clone()).unwrap_or_default();
             let _ = tx.send((stage, f));
         })
     });
-    app.running.lock().unwrap_or_else(|p| p.into_inner()).insert(job.id.clone(), progress.clone());
+    app.running
+        .lock()
+        .unwrap_or_else(|p| p.into_inner())
+        .insert(job.id.clone(), progress.clone());
     let outcome = match app.blobs.get(&BlobKey::new(BlobKind::Input, uuid)).await {
         Err(e) => Outcome::Failed(failure("input-missing", e.to_string())),
         Ok(bytes) => {
             let (app2, stages, p2) = (app.clone(), job.spec.pipeline.clone(), progress.clone());
-            let task = tokio::task::spawn_blocking(move || run_stages(&app2, &bytes, &stages, &p2, &current));
+            let task = tokio::task::spawn_blocking(move || {
+                run_stages(&app2, &bytes, &stages, &p2, &current)
+            });
             match tokio::time::timeout(app.config.job_timeout, task).await {
                 Ok(Ok(o)) => o,
                 Ok(Err(e)) => Outcome::Failed(failure("stage-panicked", e.to_string())),
@@ -87,37 +105,85 @@ async fn execute(app: &Arc<App>, job: JobRecord) {
                     progress.cancel();
                     Outcome::Failed(failure(
                         "job-timeout",
-                        format!("the job ran longer than {}s; split the cloud or raise --job-timeout", app.config.job_timeout.as_secs()),
+                        format!(
+                            "the job ran longer than {}s; split the cloud or raise --job-timeout",
+                            app.config.job_timeout.as_secs()
+                        ),
                     ))
                 }
             }
         }
     };
-    app.running.lock().unwrap_or_else(|p| p.into_inner()).remove(&job.id);
+    app.running
+        .lock()
+        .unwrap_or_else(|p| p.into_inner())
+        .remove(&job.id);
+    // Flush progress before the final events, so `done` is the last event of the stream.
+    // A timed-out stage may still hold a sender, so the wait is bounded.
+    drop(progress);
+    let _ = tokio::time::timeout(Duration::from_secs(2), forwarder).await;
     let (state, error, result_points) = match outcome {
         Outcome::Done(cloud) => match store_result(app, uuid, &cloud).await {
             Ok(()) => (JobState::Succeeded, None, Some(cloud.len() as u64)),
-            Err(e) => (JobState::Failed, Some(failure("result-unwritable", e)), None),
+            Err(e) => (
+                JobState::Failed,
+                Some(failure("result-unwritable", e)),
+                None,
+            ),
         },
         Outcome::Failed(f) => (JobState::Failed, Some(f), None),
-        Outcome::Cancelled => (JobState::Cancelled, Some(failure("cancelled", "cancelled by a client")), None),
+        Outcome::Cancelled => (
+            JobState::Cancelled,
+            Some(failure("cancelled", "cancelled by a client")),
+            None,
+        ),
     };
-    match app.store.finish(&job.id, state, error.as_ref(), result_points, now_ms()).await {
+    match app
+        .store
+        .finish(&job.id, state, error.as_ref(), result_points, now_ms())
+        .await
+    {
         Ok(_) => {}
         Err(e) => tracing::error!(error = %e, "cannot record the job's end"),
     }
     let names: Vec<&str> = job.spec.pipeline.iter().map(|s| s.name()).collect();
-    app.metrics.job_duration.with_label_values(&[&names.join(",")]).observe(started.elapsed().as_secs_f64());
-    app.metrics.jobs_finished.with_label_values(&[state.as_str()]).inc();
+    app.metrics
+        .job_duration
+        .with_label_values(&[&names.join(",")])
+        .observe(started.elapsed().as_secs_f64());
+    app.metrics
+        .jobs_finished
+        .with_label_values(&[state.as_str()])
+        .inc();
     if state == JobState::Succeeded {
         app.metrics.points_processed.inc_by(job.input_points);
     }
-    tracing::info!(state = state.as_str(), secs = started.elapsed().as_secs_f64(), "job ended");
-    app.hub.publish(&job.id, job.attempts, "state", json!({"state": state.as_str()}));
-    app.hub.publish(&job.id, job.attempts, "done", json!({"state": state.as_str(), "error": error}));
+    tracing::info!(
+        state = state.as_str(),
+        secs = started.elapsed().as_secs_f64(),
+        "job ended"
+    );
+    app.hub.publish(
+        &job.id,
+        job.attempts,
+        "state",
+        json!({"state": state.as_str()}),
+    );
+    app.hub.publish(
+        &job.id,
+        job.attempts,
+        "done",
+        json!({"state": state.as_str(), "error": error}),
+    );
 }
 
-fn run_stages(app: &App, bytes: &[u8], stages: &[pipeline::Stage], progress: &Progress, current: &std::sync::Mutex<String>) -> Outcome {
+fn run_stages(
+    app: &App,
+    bytes: &[u8],
+    stages: &[pipeline::Stage],
+    progress: &Progress,
+    current: &std::sync::Mutex<String>,
+) -> Outcome {
     let mut cloud = match crate::io::ply::parse(bytes) {
         Ok(p) => p.cloud,
         Err(e) => return Outcome::Failed(failure("input-corrupt", e)),
@@ -132,7 +198,10 @@ fn run_stages(app: &App, bytes: &[u8], stages: &[pipeline::Stage], progress: &Pr
             Err(PipelineError::Cancelled) => return Outcome::Cancelled,
             Err(e) => return Outcome::Failed(failure(e.code(), e.to_string())),
         }
-        app.metrics.stage_duration.with_label_values(&[stage.name()]).observe(t.elapsed().as_secs_f64());
+        app.metrics
+            .stage_duration
+            .with_label_values(&[stage.name()])
+            .observe(t.elapsed().as_secs_f64());
     }
     if progress.is_cancelled() {
         return Outcome::Cancelled;
@@ -143,15 +212,30 @@ fn run_stages(app: &App, bytes: &[u8], stages: &[pipeline::Stage], progress: &Pr
 async fn store_result(app: &App, uuid: uuid::Uuid, cloud: &PointCloud) -> Result<(), String> {
     let tmp = app.blobs.staging().join(format!("result-{uuid}.ply"));
     let bytes = crate::io::ply::to_bytes(cloud, false);
-    tokio::fs::write(&tmp, bytes).await.map_err(|e| e.to_string())?;
-    app.blobs.put_file(&BlobKey::new(BlobKind::Result, uuid), &tmp).await.map_err(|e| e.to_string())
+    tokio::fs::write(&tmp, bytes)
+        .await
+        .map_err(|e| e.to_string())?;
+    app.blobs
+        .put_file(&BlobKey::new(BlobKind::Result, uuid), &tmp)
+        .await
+        .map_err(|e| e.to_string())
 }
 
 /// Publishes every progress update and writes the latest to the store at most 4 times a second.
-async fn forward_progress(app: Arc<App>, id: String, attempt: u32, mut rx: mpsc::UnboundedReceiver<(String, f32)>) {
+async fn forward_progress(
+    app: Arc<App>,
+    id: String,
+    attempt: u32,
+    mut rx: mpsc::UnboundedReceiver<(String, f32)>,
+) {
     let mut last_write = Instant::now() - Duration::from_secs(1);
     while let Some((stage, f)) = rx.recv().await {
-        app.hub.publish(&id, attempt, "progress", json!({"stage": stage, "progress": f}));
+        app.hub.publish(
+            &id,
+            attempt,
+            "progress",
+            json!({"stage": stage, "progress": f}),
+        );
         if last_write.elapsed() >= Duration::from_millis(250) || f >= 1.0 {
             last_write = Instant::now();
             if let Err(e) = app.store.set_progress(&id, &stage, f).await {

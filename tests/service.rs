@@ -1,0 +1,592 @@
+//! End-to-end tests of `crease serve`: the real binary on a loopback port with a temp data dir.
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use crease::io::ply;
+use crease::sampling::sample_uniform;
+use crease::shapes;
+use serde_json::Value;
+
+struct Server {
+    child: Child,
+    url: String,
+}
+
+impl Server {
+    fn start(dir: &Path, args: &[&str], env: &[(&str, &str)]) -> Server {
+        let mut cmd = Command::new(env!("CARGO_BIN_EXE_crease"));
+        cmd.args(["serve", "--addr", "127.0.0.1:0", "--data-dir"])
+            .arg(dir)
+            .args(args);
+        cmd.env_remove("CREASE_TOKENS")
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null());
+        for (k, v) in env {
+            cmd.env(k, v);
+        }
+        let mut child = cmd.spawn().expect("start crease serve");
+        let out = child.stdout.take().unwrap();
+        let mut line = String::new();
+        BufReader::new(out).read_line(&mut line).unwrap();
+        let url = line.trim().rsplit(' ').next().unwrap().to_string();
+        assert!(
+            url.starts_with("http://127.0.0.1:"),
+            "unexpected first line: {line}"
+        );
+        Server { child, url }
+    }
+
+    fn kill9(mut self) {
+        self.child.kill().unwrap();
+        self.child.wait().unwrap();
+    }
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn cloud(n: usize) -> Vec<u8> {
+    let c = sample_uniform(&shapes::icosphere(1.0, 4), n, 7);
+    ply::to_bytes(
+        &crease::cloud::PointCloud::from_positions(c.positions),
+        false,
+    )
+}
+
+fn client() -> reqwest::Client {
+    reqwest::Client::builder()
+        .timeout(Duration::from_secs(120))
+        .build()
+        .unwrap()
+}
+
+async fn post(s: &Server, query: &str, body: Vec<u8>) -> reqwest::Response {
+    client()
+        .post(format!("{}/v1/jobs?{query}", s.url))
+        .header("content-type", "application/ply")
+        .body(body)
+        .send()
+        .await
+        .unwrap()
+}
+
+async fn job(s: &Server, id: &str) -> Value {
+    client()
+        .get(format!("{}/v1/jobs/{id}", s.url))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap()
+}
+
+async fn wait_state(s: &Server, id: &str, want: &[&str], secs: u64) -> Value {
+    let t = Instant::now();
+    loop {
+        let j = job(s, id).await;
+        if want.contains(&j["state"].as_str().unwrap_or("")) {
+            return j;
+        }
+        assert!(
+            t.elapsed() < Duration::from_secs(secs),
+            "job {id} stuck: {j}"
+        );
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
+async fn submit_ok(s: &Server, query: &str, body: Vec<u8>) -> String {
+    let r = post(s, query, body).await;
+    assert_eq!(r.status(), 202, "{:?}", r.text().await);
+    let v: Value = r.json().await.unwrap();
+    v["id"].as_str().unwrap().to_string()
+}
+
+/// Reads an SSE stream to its end and returns (event, data) pairs.
+async fn events(s: &Server, id: &str, last: Option<&str>) -> Vec<(String, String, Value)> {
+    let mut r = client().get(format!("{}/v1/jobs/{id}/events", s.url));
+    if let Some(l) = last {
+        r = r.header("Last-Event-ID", l);
+    }
+    let text = r.send().await.unwrap().text().await.unwrap();
+    let mut out = Vec::new();
+    for block in text.split("\n\n") {
+        let (mut id, mut ev, mut data) = (String::new(), String::new(), String::new());
+        for line in block.lines() {
+            if let Some(v) = line.strip_prefix("id:") {
+                id = v.trim().into();
+            } else if let Some(v) = line.strip_prefix("event:") {
+                ev = v.trim().into();
+            } else if let Some(v) = line.strip_prefix("data:") {
+                data = v.trim().into();
+            }
+        }
+        if !ev.is_empty() {
+            out.push((ev, id, serde_json::from_str(&data).unwrap_or(Value::Null)));
+        }
+    }
+    out
+}
+
+fn tmp() -> (tempfile::TempDir, PathBuf) {
+    let d = tempfile::tempdir().unwrap();
+    let p = d.path().to_path_buf();
+    (d, p)
+}
+
+#[tokio::test]
+async fn submit_follow_events_and_download_result() {
+    let (_d, dir) = tmp();
+    let s = Server::start(&dir.join("data"), &["--workers", "2"], &[]);
+    let r = post(&s, "pipeline=normals,project", cloud(20_000)).await;
+    assert_eq!(r.status(), 202);
+    let loc = r.headers()["location"].to_str().unwrap().to_string();
+    let v: Value = r.json().await.unwrap();
+    let id = v["id"].as_str().unwrap().to_string();
+    assert_eq!(loc, format!("/v1/jobs/{id}"));
+    assert_eq!(v["links"]["events"], format!("/v1/jobs/{id}/events"));
+    let evs = events(&s, &id, None).await;
+    let (kind, _, done) = evs.last().unwrap();
+    assert_eq!(kind, "done", "{evs:?}");
+    assert_eq!(done["state"], "succeeded");
+    assert!(evs
+        .iter()
+        .any(|(k, _, d)| k == "progress" && d["stage"] == "normals"));
+    // A late subscriber still gets done; Last-Event-ID replays only what came after.
+    let late = events(&s, &id, None).await;
+    assert_eq!(late.last().unwrap().0, "done");
+    let mid = &evs[evs.len() - 3].1;
+    let replay = events(&s, &id, Some(mid)).await;
+    assert_eq!(replay.len(), 2, "{replay:?}");
+
+    let body = client()
+        .get(format!("{}/v1/jobs/{id}/result", s.url))
+        .send()
+        .await
+        .unwrap()
+        .bytes()
+        .await
+        .unwrap();
+    let out = ply::parse(&body).unwrap().cloud;
+    assert_eq!(out.len(), 20_000);
+    assert!(out.normals.is_some());
+    let xyz = client()
+        .get(format!("{}/v1/jobs/{id}/result?format=xyz", s.url))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    assert_eq!(xyz.lines().count(), 20_000);
+    let j = job(&s, &id).await;
+    assert_eq!(
+        (j["progress"].as_f64(), j["result"]["points"].as_u64()),
+        (Some(1.0), Some(20_000))
+    );
+
+    let m = client()
+        .get(format!("{}/metrics", s.url))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    for name in [
+        "crease_jobs_submitted_total 1",
+        "crease_jobs_finished_total{state=\"succeeded\"} 1",
+        "crease_points_processed_total 20000",
+        "crease_job_duration_seconds_bucket",
+        "crease_stage_duration_seconds_bucket{stage=\"project\"",
+        "crease_queue_depth 0",
+        "crease_workers_busy 0",
+        "crease_http_requests_total{route=\"/v1/jobs/{id}\",status=\"200\"}",
+        "crease_http_request_duration_seconds_bucket",
+    ] {
+        assert!(m.contains(name), "metrics lack {name}:\n{m}");
+    }
+    assert_eq!(
+        client()
+            .get(format!("{}/readyz", s.url))
+            .send()
+            .await
+            .unwrap()
+            .status(),
+        200
+    );
+    let spec = client()
+        .get(format!("{}/openapi.json", s.url))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    let committed =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/openapi/openapi.json"))
+            .unwrap();
+    assert_eq!(
+        spec.trim(),
+        committed.trim(),
+        "openapi/openapi.json is stale: run `crease openapi -o openapi/openapi.json`"
+    );
+}
+
+#[tokio::test]
+async fn crease_submit_exits_zero_only_on_success() {
+    let (_d, dir) = tmp();
+    let s = Server::start(&dir.join("data"), &["--workers", "1"], &[]);
+    let input = dir.join("in.ply");
+    std::fs::write(&input, cloud(5_000)).unwrap();
+    let spec = dir.join("spec.json");
+    let run = |pipeline: &str, out: &str| {
+        Command::new(env!("CARGO_BIN_EXE_crease"))
+            .args(["submit"])
+            .arg(&input)
+            .args(["--server", &s.url, "--pipeline", pipeline, "-o"])
+            .arg(dir.join(out))
+            .output()
+            .unwrap()
+    };
+    let o = run("normals", "out.xyz");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(
+        std::fs::read_to_string(dir.join("out.xyz"))
+            .unwrap()
+            .lines()
+            .count(),
+        5_000
+    );
+    std::fs::write(&spec, r#"{"pipeline":[{"stage":"normals","k":1}]}"#).unwrap();
+    let o = run(spec.to_str().unwrap(), "bad.ply");
+    assert_eq!(o.status.code(), Some(1));
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("k = 1"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let o = run("nonsense", "x.ply");
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("nonsense"));
+}
+
+#[tokio::test]
+async fn bad_requests_get_problem_json() {
+    let (_d, dir) = tmp();
+    let s = Server::start(
+        &dir.join("data"),
+        &[
+            "--workers",
+            "0",
+            "--max-upload-bytes",
+            "200000",
+            "--max-points",
+            "1000",
+        ],
+        &[],
+    );
+    let r = post(
+        &s,
+        "pipeline=normals",
+        b"ply\nformat ascii 1.0\nelement vertex 9\nend_header\n".to_vec(),
+    )
+    .await;
+    assert_eq!(r.status(), 400);
+    assert_eq!(r.headers()["content-type"], "application/problem+json");
+    let p: Value = r.json().await.unwrap();
+    assert_eq!(p["code"], "invalid-cloud");
+    let r = post(&s, "pipeline=normals,bogus", cloud(100)).await;
+    assert_eq!(r.status(), 400);
+    assert!(r.text().await.unwrap().contains("bogus"));
+    assert_eq!(post(&s, "", cloud(100)).await.status(), 400);
+    let r = post(&s, "pipeline=normals", cloud(20_000)).await;
+    assert_eq!(r.status(), 413);
+    assert!(r.text().await.unwrap().contains("200000"));
+    let r = post(&s, "pipeline=normals", cloud(2_000)).await;
+    assert_eq!(r.status(), 413);
+    assert!(r.text().await.unwrap().contains("1000"));
+    for path in [
+        "/v1/jobs/00000000-0000-4000-8000-000000000000",
+        "/v1/jobs/not-a-uuid",
+        "/v1/jobs/../../etc/passwd/result",
+    ] {
+        let r = client()
+            .get(format!("{}{path}", s.url))
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status(), 404, "{path}");
+    }
+    let id = submit_ok(&s, "pipeline=normals", cloud(100)).await;
+    let r = client()
+        .get(format!("{}/v1/jobs/{id}/result", s.url))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 409);
+    let multipart_spec = reqwest::multipart::Form::new()
+        .part("cloud", reqwest::multipart::Part::bytes(cloud(100)))
+        .part(
+            "spec",
+            reqwest::multipart::Part::text(r#"{"pipeline":[{"stage":"project","radius":4}]}"#),
+        );
+    let r = client()
+        .post(format!("{}/v1/jobs", s.url))
+        .multipart(multipart_spec)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 202);
+    let v: Value = r.json().await.unwrap();
+    assert_eq!(v["spec"]["pipeline"][0]["radius"], 4.0);
+}
+
+#[tokio::test]
+async fn full_queue_gets_429_and_queued_jobs_cancel() {
+    let (_d, dir) = tmp();
+    let s = Server::start(
+        &dir.join("data"),
+        &["--workers", "0", "--queue-capacity", "2"],
+        &[],
+    );
+    let a = submit_ok(&s, "pipeline=normals", cloud(100)).await;
+    let keyed = || {
+        client()
+            .post(format!("{}/v1/jobs?pipeline=normals", s.url))
+            .header("Idempotency-Key", "ci-42")
+            .body(cloud(100))
+    };
+    let b: Value = keyed().send().await.unwrap().json().await.unwrap();
+    let b2: Value = keyed().send().await.unwrap().json().await.unwrap();
+    assert_eq!(b["id"], b2["id"], "Idempotency-Key");
+    let r = post(&s, "pipeline=normals", cloud(100)).await;
+    assert_eq!(r.status(), 429);
+    assert!(r.headers().contains_key("retry-after"));
+    let r = client()
+        .delete(format!("{}/v1/jobs/{a}", s.url))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 200);
+    let evs = events(&s, &a, None).await;
+    assert_eq!(evs.last().unwrap().0, "done");
+    assert_eq!(evs.last().unwrap().2["state"], "cancelled");
+    let list: Value = client()
+        .get(format!("{}/v1/jobs?state=queued", s.url))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(list["jobs"].as_array().unwrap().len(), 1);
+    assert_eq!(
+        post(&s, "pipeline=normals", cloud(100)).await.status(),
+        202,
+        "a slot freed up"
+    );
+    let r = client()
+        .delete(format!("{}/v1/jobs/{a}", s.url))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 204, "deleting an ended job");
+    assert_eq!(
+        client()
+            .get(format!("{}/v1/jobs/{a}", s.url))
+            .send()
+            .await
+            .unwrap()
+            .status(),
+        404
+    );
+}
+
+#[tokio::test]
+async fn running_jobs_cancel_at_a_chunk_boundary() {
+    let (_d, dir) = tmp();
+    let s = Server::start(&dir.join("data"), &["--workers", "1"], &[]);
+    let id = submit_ok(
+        &s,
+        "pipeline=normals,project,project,project,project,project,project",
+        cloud(300_000),
+    )
+    .await;
+    wait_state(&s, &id, &["running"], 60).await;
+    let r = client()
+        .delete(format!("{}/v1/jobs/{id}", s.url))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 202);
+    let j = wait_state(&s, &id, &["cancelled", "succeeded", "failed"], 60).await;
+    assert_eq!(j["state"], "cancelled", "{j}");
+}
+
+#[tokio::test]
+async fn kill_9_loses_no_accepted_job_and_no_result() {
+    let (_d, dir) = tmp();
+    let data = dir.join("data");
+    let s = Server::start(&data, &["--workers", "0"], &[]);
+    let queued: Vec<String> =
+        futures::future::join_all((0..2).map(|_| submit_ok(&s, "pipeline=normals", cloud(2_000))))
+            .await;
+    s.kill9();
+
+    let s = Server::start(&data, &["--workers", "1"], &[]);
+    for id in &queued {
+        wait_state(&s, id, &["succeeded"], 60).await;
+    }
+    let big = submit_ok(
+        &s,
+        "pipeline=normals,project,project,project",
+        cloud(300_000),
+    )
+    .await;
+    wait_state(&s, &big, &["running"], 60).await;
+    s.kill9();
+
+    let s = Server::start(&data, &["--workers", "2"], &[]);
+    let j = wait_state(&s, &big, &["succeeded"], 120).await;
+    assert_eq!(j["attempts"], 2, "re-queued after the crash: {j}");
+    s.kill9();
+
+    let s = Server::start(&data, &["--workers", "0"], &[]);
+    for id in queued.iter().chain([&big]) {
+        let r = client()
+            .get(format!("{}/v1/jobs/{id}/result", s.url))
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status(), 200);
+        assert!(ply::parse(&r.bytes().await.unwrap()).is_ok());
+        let evs = events(&s, id, None).await;
+        assert_eq!(evs.last().unwrap().0, "done");
+    }
+}
+
+#[tokio::test]
+async fn bearer_tokens_guard_the_api_when_configured() {
+    let (_d, dir) = tmp();
+    let s = Server::start(
+        &dir.join("a"),
+        &["--workers", "0"],
+        &[("CREASE_TOKENS", "s3cret,other")],
+    );
+    let get = |path: &str, tok: Option<&str>| {
+        let mut r = client().get(format!("{}{path}", s.url));
+        if let Some(t) = tok {
+            r = r.bearer_auth(t);
+        }
+        r.send()
+    };
+    assert_eq!(get("/v1/jobs", None).await.unwrap().status(), 401);
+    assert_eq!(get("/v1/jobs", Some("wrong")).await.unwrap().status(), 401);
+    assert_eq!(get("/v1/jobs", Some("s3cret")).await.unwrap().status(), 200);
+    assert_eq!(get("/v1/jobs", Some("other")).await.unwrap().status(), 200);
+    assert_eq!(get("/healthz", None).await.unwrap().status(), 200);
+    assert_eq!(get("/metrics", None).await.unwrap().status(), 200);
+    drop(s);
+
+    let tokens = dir.join("tokens");
+    std::fs::write(&tokens, "# ci\nfile-token\n").unwrap();
+    let s = Server::start(
+        &dir.join("b"),
+        &[
+            "--workers",
+            "0",
+            "--token-file",
+            tokens.to_str().unwrap(),
+            "--auth-health",
+            "--auth-metrics",
+        ],
+        &[],
+    );
+    for path in ["/healthz", "/readyz", "/metrics", "/v1/models"] {
+        let r = client()
+            .get(format!("{}{path}", s.url))
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status(), 401, "{path}");
+        let r = client()
+            .get(format!("{}{path}", s.url))
+            .bearer_auth("file-token")
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status(), 200, "{path}");
+    }
+    drop(s);
+
+    let s = Server::start(&dir.join("c"), &["--workers", "0"], &[]);
+    assert_eq!(
+        client()
+            .get(format!("{}/v1/jobs", s.url))
+            .send()
+            .await
+            .unwrap()
+            .status(),
+        200,
+        "auth off"
+    );
+}
+
+#[tokio::test]
+async fn jobs_time_out_and_ended_jobs_expire() {
+    let (_d, dir) = tmp();
+    let data = dir.join("data");
+    let s = Server::start(&data, &["--workers", "1", "--job-timeout", "1"], &[]);
+    let slow = submit_ok(
+        &s,
+        "pipeline=normals,project,project,project,project,project,project,project,project",
+        cloud(400_000),
+    )
+    .await;
+    let j = wait_state(&s, &slow, &["failed", "succeeded"], 60).await;
+    assert_eq!(j["error"]["code"], "job-timeout", "{j}");
+    let quick = submit_ok(&s, "pipeline=normals", cloud(1_000)).await;
+    wait_state(&s, &quick, &["succeeded"], 60).await;
+    s.kill9();
+    let blobs = || {
+        std::fs::read_dir(data.join("blobs/inputs"))
+            .unwrap()
+            .count()
+    };
+    assert_eq!(blobs(), 2);
+    let s = Server::start(&data, &["--workers", "0", "--result-ttl", "0"], &[]);
+    let t = Instant::now();
+    while client()
+        .get(format!("{}/v1/jobs/{quick}", s.url))
+        .send()
+        .await
+        .unwrap()
+        .status()
+        != 404
+    {
+        assert!(
+            t.elapsed() < Duration::from_secs(10),
+            "TTL cleanup did not run"
+        );
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    assert_eq!(
+        client()
+            .get(format!("{}/v1/jobs/{slow}", s.url))
+            .send()
+            .await
+            .unwrap()
+            .status(),
+        404
+    );
+    assert_eq!(blobs(), 0, "files removed with the records");
+}
