@@ -14,15 +14,28 @@ use futures::StreamExt;
 
 #[tokio::main]
 async fn main() {
-    let url = std::env::args().nth(1).unwrap_or_else(|| "http://127.0.0.1:8080".into());
-    let secs: u64 = std::env::args().nth(2).and_then(|s| s.parse().ok()).unwrap_or(20);
-    let client = reqwest::Client::builder().timeout(Duration::from_secs(secs + 60)).build().unwrap();
+    let url = std::env::args()
+        .nth(1)
+        .unwrap_or_else(|| "http://127.0.0.1:8080".into());
+    let secs: u64 = std::env::args()
+        .nth(2)
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(20);
+    let client = reqwest::Client::builder()
+        .timeout(Duration::from_secs(secs + 60))
+        .build()
+        .unwrap();
     let cloud = sample_uniform(&shapes::icosphere(1.0, 4), 300_000, 1);
-    let body = ply::to_bytes(&crease::cloud::PointCloud::from_positions(cloud.positions), false);
+    let body = ply::to_bytes(
+        &crease::cloud::PointCloud::from_positions(cloud.positions),
+        false,
+    );
     let mut ids = Vec::new();
     for _ in 0..6 {
         let r = client
-            .post(format!("{url}/v1/jobs?pipeline=normals,project,project,project,project"))
+            .post(format!(
+                "{url}/v1/jobs?pipeline=normals,project,project,project,project"
+            ))
             .header("content-type", "application/ply")
             .body(body.clone())
             .send()
@@ -36,7 +49,12 @@ async fn main() {
     let errors = Arc::new(AtomicU64::new(0));
     let mut pollers = Vec::new();
     for c in 0..50 {
-        let (client, url, id, errors) = (client.clone(), url.clone(), ids[c % ids.len()].clone(), errors.clone());
+        let (client, url, id, errors) = (
+            client.clone(),
+            url.clone(),
+            ids[c % ids.len()].clone(),
+            errors.clone(),
+        );
         pollers.push(tokio::spawn(async move {
             let mut lat = Vec::new();
             while Instant::now() < deadline {
@@ -58,15 +76,28 @@ async fn main() {
     let events = Arc::new(AtomicU64::new(0));
     let mut subscribers = Vec::new();
     for c in 0..100 {
-        let (client, url, id, errors, events) = (client.clone(), url.clone(), ids[c % ids.len()].clone(), errors.clone(), events.clone());
+        let (client, url, id, errors, events) = (
+            client.clone(),
+            url.clone(),
+            ids[c % ids.len()].clone(),
+            errors.clone(),
+            events.clone(),
+        );
         subscribers.push(tokio::spawn(async move {
-            match client.get(format!("{url}/v1/jobs/{id}/events")).send().await {
+            match client
+                .get(format!("{url}/v1/jobs/{id}/events"))
+                .send()
+                .await
+            {
                 Ok(r) if r.status() == 200 => {
                     let mut s = r.bytes_stream();
                     while Instant::now() < deadline {
                         match tokio::time::timeout(Duration::from_millis(500), s.next()).await {
                             Ok(Some(Ok(b))) => {
-                                events.fetch_add(b.iter().filter(|&&c| c == b'\n').count() as u64 / 4, Ordering::Relaxed);
+                                events.fetch_add(
+                                    b.iter().filter(|&&c| c == b'\n').count() as u64 / 4,
+                                    Ordering::Relaxed,
+                                );
                             }
                             Ok(Some(Err(_))) => {
                                 errors.fetch_add(1, Ordering::Relaxed);
@@ -84,8 +115,19 @@ async fn main() {
         }));
     }
     tokio::time::sleep(Duration::from_secs(secs / 2)).await;
-    let m = client.get(format!("{url}/metrics")).send().await.unwrap().text().await.unwrap();
-    let busy = m.lines().find(|l| l.starts_with("crease_workers_busy ")).unwrap_or("crease_workers_busy ?").to_string();
+    let m = client
+        .get(format!("{url}/metrics"))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    let busy = m
+        .lines()
+        .find(|l| l.starts_with("crease_workers_busy "))
+        .unwrap_or("crease_workers_busy ?")
+        .to_string();
     let mut lat: Vec<f64> = Vec::new();
     for p in pollers {
         lat.extend(p.await.unwrap());
@@ -94,7 +136,12 @@ async fn main() {
         s.await.unwrap();
     }
     lat.sort_by(f64::total_cmp);
-    let q = |p: f64| lat.get(((lat.len() as f64 * p) as usize).min(lat.len().saturating_sub(1))).copied().unwrap_or(f64::NAN) * 1e3;
+    let q = |p: f64| {
+        lat.get(((lat.len() as f64 * p) as usize).min(lat.len().saturating_sub(1)))
+            .copied()
+            .unwrap_or(f64::NAN)
+            * 1e3
+    };
     println!(
         "{secs}s: {} status requests from 50 clients, p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms; 100 SSE subscribers, ~{} events; errors {}; mid-run {busy}",
         lat.len(),

@@ -590,3 +590,28 @@ async fn jobs_time_out_and_ended_jobs_expire() {
     );
     assert_eq!(blobs(), 0, "files removed with the records");
 }
+
+#[tokio::test]
+async fn request_timeouts_do_not_cut_event_streams() {
+    let (_d, dir) = tmp();
+    let s = Server::start(
+        &dir.join("data"),
+        &["--workers", "1", "--request-timeout", "1"],
+        &[],
+    );
+    let id = submit_ok(
+        &s,
+        "pipeline=normals,project,project,project,project",
+        cloud(300_000),
+    )
+    .await;
+    let t = Instant::now();
+    let evs = events(&s, &id, None).await;
+    assert_eq!(
+        evs.last().unwrap().0,
+        "done",
+        "stream cut after {:?}: {evs:?}",
+        t.elapsed()
+    );
+    assert_eq!(evs.last().unwrap().2["state"], "succeeded");
+}

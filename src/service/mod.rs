@@ -105,6 +105,29 @@ pub fn now_ms() -> i64 {
         .map_or(0, |d| d.as_millis() as i64)
 }
 
+/// Resolves on SIGINT or SIGTERM; running jobs are re-queued at the next start.
+async fn shutdown_signal() {
+    let int = async {
+        let _ = tokio::signal::ctrl_c().await;
+    };
+    #[cfg(unix)]
+    let term = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(_) => std::future::pending::<()>().await,
+        }
+    };
+    #[cfg(not(unix))]
+    let term = std::future::pending::<()>();
+    tokio::select! {
+        _ = int => {},
+        _ = term => {},
+    }
+    tracing::info!("shutting down");
+}
+
 /// Opens the stores, re-queues jobs a crash left running, starts the workers and serves.
 pub async fn serve(config: Config) -> Result<(), ServeError> {
     std::fs::create_dir_all(&config.data_dir).map_err(|source| ServeError::DataDir {
@@ -151,9 +174,7 @@ pub async fn serve(config: Config) -> Result<(), ServeError> {
     tracing::info!(%local, workers = config.workers, "serving");
     let router = api::router(app);
     axum::serve(listener, router.into_make_service())
-        .with_graceful_shutdown(async {
-            let _ = tokio::signal::ctrl_c().await;
-        })
+        .with_graceful_shutdown(shutdown_signal())
         .await
         .map_err(ServeError::Server)
 }
