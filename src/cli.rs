@@ -150,6 +150,33 @@ pub enum Command {
         /// Write ASCII PLY.
         #[arg(long)]
         ascii: bool,
+        /// Add `sharpness_gt` from the mesh edges with a dihedral angle over 30°.
+        #[arg(long)]
+        sharpness_gt: bool,
+    },
+    /// Generate a training or evaluation shape with exact ground-truth sharpness.
+    Synth {
+        /// Shape to generate.
+        #[arg(value_enum)]
+        shape: crate::synth::Shape,
+        /// Output cloud.
+        #[arg(short, long)]
+        output: PathBuf,
+        /// Number of points.
+        #[arg(long, default_value_t = 20_000)]
+        points: usize,
+        /// Gaussian noise along the normals, sigma in δ of the clean samples.
+        #[arg(long, default_value_t = 0.0)]
+        noise: f32,
+        /// Random seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Sampling method.
+        #[arg(long, value_enum, default_value_t = SampleMethod::Uniform)]
+        method: SampleMethod,
+        /// Write ASCII PLY.
+        #[arg(long)]
+        ascii: bool,
     },
     /// Run the HTTP job service.
     Serve(ServeArgs),
@@ -289,6 +316,20 @@ fn serve_config(a: ServeArgs) -> Result<crate::service::Config, CliError> {
     })
 }
 
+fn check_counts(points: usize, noise: f32) -> Result<(), CliError> {
+    if points == 0 || points > 100_000_000 {
+        return Err(CliError::Usage(format!(
+            "--points {points}: use 1 to 100000000"
+        )));
+    }
+    if !(0.0..=100.0).contains(&noise) {
+        return Err(CliError::Usage(format!(
+            "--noise {noise}: use 0 to 100 (in δ)"
+        )));
+    }
+    Ok(())
+}
+
 /// Runs a parsed command line.
 pub fn run(cli: Cli) -> Result<(), CliError> {
     if let Some(t) = cli.threads {
@@ -368,6 +409,31 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
                 },
             )?;
         }
+        Command::Synth {
+            shape,
+            output,
+            points,
+            noise,
+            seed,
+            method,
+            ascii,
+        } => {
+            check_counts(points, noise)?;
+            let (mut cloud, features) =
+                crate::synth::sample_shape_with(shape, points, seed, method);
+            let d = crate::synth::attach_ground_truth(&mut cloud, &features, false);
+            if noise > 0.0 {
+                sampling::add_normal_noise(&mut cloud, noise * d, seed);
+            }
+            io::write_cloud(
+                &output,
+                &cloud,
+                &WriteOptions {
+                    ascii,
+                    ..Default::default()
+                },
+            )?;
+        }
         Command::Sample {
             mesh,
             output,
@@ -376,24 +442,21 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
             seed,
             method,
             ascii,
+            sharpness_gt,
         } => {
-            if points == 0 || points > 100_000_000 {
-                return Err(CliError::Usage(format!(
-                    "--points {points}: use 1 to 100000000"
-                )));
-            }
-            if !(0.0..=100.0).contains(&noise) {
-                return Err(CliError::Usage(format!(
-                    "--noise {noise}: use 0 to 100 (in δ)"
-                )));
-            }
+            check_counts(points, noise)?;
             let m = io::read_mesh(&mesh)?;
             let mut cloud = match method {
                 SampleMethod::Uniform => sampling::sample_uniform(&m, points, seed),
                 SampleMethod::Poisson => sampling::sample_poisson(&m, points, seed),
             };
+            let d = if sharpness_gt {
+                let features = crate::synth::mesh_features(&m, crate::synth::DIHEDRAL_DEGREES);
+                crate::synth::attach_ground_truth(&mut cloud, &features, true)
+            } else {
+                delta(&cloud.positions, &KdTree::new(&cloud.positions))
+            };
             if noise > 0.0 {
-                let d = delta(&cloud.positions, &KdTree::new(&cloud.positions));
                 sampling::add_normal_noise(&mut cloud, noise * d, seed);
             }
             io::write_cloud(

@@ -22,3 +22,4 @@ pub mod service;
 pub mod shapes;
 pub mod spatial;
 pub mod submit;
+pub mod synth;

@@ -52,14 +52,31 @@ pub fn sample_uniform(mesh: &TriMesh, n: usize, seed: u64) -> PointCloud {
 /// disk radius tuned by bisection so the count lands within 3% of `n` (excess dropped at random).
 pub fn sample_poisson(mesh: &TriMesh, n: usize, seed: u64) -> PointCloud {
     let cand = sample_uniform(mesh, n.saturating_mul(8).max(64), seed);
-    let area = mesh.area().max(1e-30);
+    let keep = poisson_select(&cand.positions, mesh.area(), n, seed);
+    subset(&cand, &keep)
+}
+
+/// The points of `cloud` at `idx` (positions and normals).
+pub fn subset(cloud: &PointCloud, idx: &[usize]) -> PointCloud {
+    let mut out = PointCloud::from_positions(idx.iter().map(|&i| cloud.positions[i]).collect());
+    out.normals = cloud
+        .normals
+        .as_ref()
+        .map(|nr| idx.iter().map(|&i| nr[i]).collect());
+    out
+}
+
+/// Indices (ascending) of about `n` candidates, in random order on a surface of `area`, that
+/// form a Poisson-disk set.
+pub fn poisson_select(cand: &[Vec3], area: f64, n: usize, seed: u64) -> Vec<usize> {
+    let area = area.max(1e-30);
     // Densest packing: each disk of radius r/2 covers ~ (√3/2) r² of area.
     let r0 = (area / (n.max(1) as f64 * 3f64.sqrt() / 2.0)).sqrt() as f32;
     let (mut lo, mut hi) = (r0 * 0.3, r0 * 1.2);
-    let mut best = dart_throw(&cand.positions, lo);
+    let mut best = dart_throw(cand, lo);
     for _ in 0..12 {
         let mid = 0.5 * (lo + hi);
-        let kept = dart_throw(&cand.positions, mid);
+        let kept = dart_throw(cand, mid);
         if kept.len() >= n {
             lo = mid;
             best = kept;
@@ -74,15 +91,9 @@ pub fn sample_poisson(mesh: &TriMesh, n: usize, seed: u64) -> PointCloud {
     if best.len() > n {
         best.shuffle(&mut rng);
         best.truncate(n);
-        best.sort_unstable();
     }
-    let normals = cand
-        .normals
-        .as_ref()
-        .map(|nr| best.iter().map(|&i| nr[i]).collect());
-    let mut out = PointCloud::from_positions(best.iter().map(|&i| cand.positions[i]).collect());
-    out.normals = normals;
-    out
+    best.sort_unstable();
+    best
 }
 
 fn dart_throw(points: &[Vec3], r: f32) -> Vec<usize> {

@@ -252,3 +252,48 @@ fn malformed_inputs_give_one_line_errors_and_exit_2() {
     let o = crease(&["sample", &f.p("sphere.obj"), "-o", &f.p("x.ply")]);
     assert_eq!(o.status.code(), Some(2));
 }
+
+#[test]
+fn synth_and_mesh_ground_truth_write_sharpness_gt() {
+    let f = Fixture::new();
+    for shape in ["cubes", "half-pipe", "wedge-3"] {
+        ok(&[
+            "synth",
+            shape,
+            "-o",
+            &f.p("s.ply"),
+            "--points",
+            "8000",
+            "--noise",
+            "1.5",
+            "--seed",
+            "2",
+            "--method",
+            "poisson",
+        ]);
+        let c = crease::io::read_cloud(Path::new(&f.p("s.ply")), &Default::default()).unwrap();
+        let gt = c.attribute_f32("sharpness_gt").unwrap();
+        assert!((7700..=8000).contains(&c.len()), "{shape}: {}", c.len());
+        assert!(gt.iter().all(|s| (0.0..=1.0).contains(s)));
+        assert!(
+            gt.iter().any(|s| *s > 0.9) && gt.iter().filter(|s| **s == 0.0).count() > 2000,
+            "{shape}"
+        );
+    }
+    ok(&[
+        "sample",
+        &f.p("cube.obj"),
+        "-o",
+        &f.p("c.ply"),
+        "--points",
+        "6000",
+        "--sharpness-gt",
+    ]);
+    let c = crease::io::read_cloud(Path::new(&f.p("c.ply")), &Default::default()).unwrap();
+    let gt = c.attribute_f32("sharpness_gt").unwrap();
+    // On a cube of side 2 with δ ≈ 0.03, the band within 4δ of the 12 edges holds ~20-40%.
+    let near = gt.iter().filter(|s| **s > 0.0).count() as f32 / c.len() as f32;
+    assert!((0.1..0.5).contains(&near), "{near}");
+    let o = crease(&["synth", "torus", "-o", &f.p("x.ply")]);
+    assert_eq!(o.status.code(), Some(2));
+}
