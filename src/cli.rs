@@ -178,6 +178,42 @@ pub enum Command {
         #[arg(long)]
         ascii: bool,
     },
+    /// Write a training dataset (NPY tensors plus meta.json).
+    Dataset {
+        /// What the dataset is for.
+        #[arg(value_enum)]
+        kind: DatasetKind,
+        /// Output folder.
+        #[arg(short, long)]
+        output: PathBuf,
+        /// Neighbourhood representation.
+        #[arg(long, value_enum, default_value_t = Representation::Heightmap)]
+        representation: Representation,
+        /// Points per sampled cloud.
+        #[arg(long, default_value_t = 20_000)]
+        points: usize,
+        /// Rows taken from each cloud.
+        #[arg(long, default_value_t = 1_000)]
+        per_cloud: usize,
+        /// Noise levels, σ in δ, comma-separated.
+        #[arg(long, value_delimiter = ',', default_value = "0,1.5,3")]
+        noise: Vec<f32>,
+        /// Smallest heightmap radius, in δ.
+        #[arg(long, default_value_t = 2.0)]
+        radius_min: f32,
+        /// Largest heightmap radius, in δ.
+        #[arg(long, default_value_t = 9.0)]
+        radius_max: f32,
+        /// Image side in pixels.
+        #[arg(long, default_value_t = crate::heightmap::DEFAULT_SIZE)]
+        size: usize,
+        /// Random seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// CAD meshes to add to the synthetic shapes (ground truth from dihedral angles).
+        #[arg(long)]
+        mesh: Vec<PathBuf>,
+    },
     /// Run the HTTP job service.
     Serve(ServeArgs),
     /// Submit a cloud to a running service, follow its progress, download the result.
@@ -230,6 +266,20 @@ pub enum Command {
         #[command(flatten)]
         read: InputArgs,
     },
+}
+
+/// Dataset purposes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum DatasetKind {
+    /// Sharpness-field models (§3.1-3.2).
+    Sharpness,
+}
+
+/// Neighbourhood representations a dataset can hold.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Representation {
+    /// Cartesian k×k heightmaps (§3.2.2).
+    Heightmap,
 }
 
 /// Settings of `crease serve`.
@@ -467,6 +517,46 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
                     ..Default::default()
                 },
             )?;
+        }
+        Command::Dataset {
+            kind: DatasetKind::Sharpness,
+            output,
+            representation: Representation::Heightmap,
+            points,
+            per_cloud,
+            noise,
+            radius_min,
+            radius_max,
+            size,
+            seed,
+            mesh,
+        } => {
+            if !(radius_min > 0.0 && radius_min <= radius_max && radius_max <= 50.0) {
+                return Err(CliError::Usage(format!("--radius-min {radius_min} --radius-max {radius_max}: use 0 < min <= max <= 50 (in δ)")));
+            }
+            if !(8..=256).contains(&size) {
+                return Err(CliError::Usage(format!(
+                    "--size {size}: use 8 to 256 pixels"
+                )));
+            }
+            check_counts(points, noise.iter().copied().fold(0.0, f32::max))?;
+            let spec = crate::dataset::HeightmapDatasetSpec {
+                points,
+                per_cloud,
+                noise,
+                radius: (radius_min, radius_max),
+                size,
+                seed,
+                meshes: mesh,
+            };
+            let meta = crate::dataset::write_heightmaps(&spec, &output, &progress)?;
+            println!(
+                "{}: {} rows from {} clouds (dataset {})",
+                output.display(),
+                meta.arrays["y"][0],
+                meta.sources.len(),
+                meta.dataset_id
+            );
         }
         Command::Serve(a) => {
             let config = serve_config(a)?;

@@ -6,6 +6,7 @@
 
 pub mod cli;
 pub mod cloud;
+pub mod dataset;
 pub mod eval;
 pub mod grid;
 pub mod heightmap;
@@ -14,6 +15,7 @@ pub mod kernel;
 pub mod mesh;
 pub mod mls;
 pub mod normals;
+pub mod npy;
 pub mod pipeline;
 pub mod progress;
 pub mod sampling;

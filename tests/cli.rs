@@ -297,3 +297,47 @@ fn synth_and_mesh_ground_truth_write_sharpness_gt() {
     let o = crease(&["synth", "torus", "-o", &f.p("x.ply")]);
     assert_eq!(o.status.code(), Some(2));
 }
+
+#[test]
+fn dataset_writes_npy_tensors_and_metadata() {
+    let f = Fixture::new();
+    let dir = f.p("ds");
+    let out = ok(&[
+        "dataset",
+        "sharpness",
+        "-o",
+        &dir,
+        "--points",
+        "2000",
+        "--per-cloud",
+        "10",
+        "--noise",
+        "0,1.5",
+        "--size",
+        "16",
+        "--mesh",
+        &f.p("cube.obj"),
+    ]);
+    assert!(out.contains("360 rows"), "{out}");
+    let meta = json(&std::fs::read_to_string(format!("{dir}/meta.json")).unwrap());
+    assert_eq!(meta["representation"], "heightmap");
+    assert_eq!(meta["arrays"]["x"], serde_json::json!([360, 1, 16, 16]));
+    assert!(meta["sources"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .all(|s| s["source"] != "halfpipe"));
+    let x = std::fs::read(format!("{dir}/x.npy")).unwrap();
+    assert!(x.starts_with(b"\x93NUMPY\x01\x00"));
+    let hlen = u16::from_le_bytes([x[8], x[9]]) as usize;
+    assert_eq!(x.len(), 10 + hlen + 360 * 256 * 4);
+    let o = crease(&[
+        "dataset",
+        "sharpness",
+        "-o",
+        &dir,
+        "--representation",
+        "points",
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+}
