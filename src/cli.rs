@@ -154,6 +154,25 @@ pub enum Command {
         #[arg(long)]
         sharpness_gt: bool,
     },
+    /// Compute the sharpness field with a CNN model.
+    Sharpness {
+        /// Input cloud.
+        input: PathBuf,
+        /// Output cloud (adds `sharpness`).
+        #[arg(short, long)]
+        output: PathBuf,
+        /// Model name from models/manifest.json.
+        #[arg(long, default_value = crate::sharpness::DEFAULT_MODEL)]
+        model: String,
+        /// Heightmap radius in δ.
+        #[arg(long, default_value_t = crate::sharpness::DEFAULT_RADIUS)]
+        radius: f32,
+        /// Write ASCII PLY.
+        #[arg(long)]
+        ascii: bool,
+        #[command(flatten)]
+        read: InputArgs,
+    },
     /// Generate a training or evaluation shape with exact ground-truth sharpness.
     Synth {
         /// Shape to generate.
@@ -557,6 +576,29 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
                 meta.sources.len(),
                 meta.dataset_id
             );
+        }
+        Command::Sharpness {
+            input,
+            output,
+            model,
+            radius,
+            ascii,
+            read,
+        } => {
+            let mut cloud = io::read_cloud(&input, &read.read_options())?;
+            pipeline::run(
+                &mut cloud,
+                &[pipeline::Stage::Sharpness { model, radius }],
+                &progress,
+            )?;
+            io::write_cloud(
+                &output,
+                &cloud,
+                &WriteOptions {
+                    ascii,
+                    ..Default::default()
+                },
+            )?;
         }
         Command::Serve(a) => {
             let config = serve_config(a)?;

@@ -31,6 +31,9 @@ pub enum PipelineError {
     /// The run was cancelled.
     #[error("cancelled")]
     Cancelled,
+    /// A model could not be loaded or run.
+    #[error(transparent)]
+    Model(#[from] crate::infer::InferError),
 }
 
 impl PipelineError {
@@ -40,6 +43,7 @@ impl PipelineError {
             PipelineError::TooFewPoints { .. } => "too-few-points",
             PipelineError::BadParameter { .. } => "bad-parameter",
             PipelineError::Cancelled => "cancelled",
+            PipelineError::Model(_) => "model-error",
         }
     }
 }
@@ -60,6 +64,22 @@ pub enum Stage {
         #[serde(default = "default_mls_radius")]
         radius: f32,
     },
+    /// Per-point `sharpness` in [0,1] from a CNN on heightmaps of radius `radius`·δ.
+    Sharpness {
+        /// Model name from models/manifest.json.
+        #[serde(default = "default_model")]
+        model: String,
+        /// Heightmap radius in δ.
+        #[serde(default = "default_sharpness_radius")]
+        radius: f32,
+    },
+}
+
+fn default_model() -> String {
+    crate::sharpness::DEFAULT_MODEL.to_string()
+}
+fn default_sharpness_radius() -> f32 {
+    crate::sharpness::DEFAULT_RADIUS
 }
 
 fn default_k() -> usize {
@@ -75,6 +95,7 @@ impl Stage {
         match self {
             Stage::Normals { .. } => "normals",
             Stage::Project { .. } => "project",
+            Stage::Sharpness { .. } => "sharpness",
         }
     }
 }
@@ -96,6 +117,12 @@ pub fn run(
                     compute_normals(cloud, normals::DEFAULT_K, progress)?;
                 }
                 project(cloud, *radius, progress)?;
+            }
+            Stage::Sharpness { model, radius } => {
+                if cloud.normals.is_none() {
+                    compute_normals(cloud, normals::DEFAULT_K, progress)?;
+                }
+                sharpness(cloud, model, *radius, progress)?;
             }
         }
     }
@@ -172,5 +199,41 @@ pub fn project(
     let (p, n): (Vec<_>, Vec<_>) = out.into_par_iter().unzip();
     cloud.positions = p;
     cloud.normals = Some(n);
+    Ok(())
+}
+
+/// Adds the `sharpness` column from model `model` with heightmaps of radius `radius`·δ.
+pub fn sharpness(
+    cloud: &mut PointCloud,
+    model: &str,
+    radius: f32,
+    progress: &Progress,
+) -> Result<(), PipelineError> {
+    if !(radius > 0.0 && radius <= 50.0) {
+        return Err(PipelineError::BadParameter {
+            stage: "sharpness",
+            message: format!("radius = {radius}; use (0, 50] δ"),
+        });
+    }
+    if cloud.len() < 2 {
+        return Err(PipelineError::TooFewPoints {
+            stage: "sharpness",
+            need: 2,
+            have: cloud.len(),
+        });
+    }
+    let m = crate::infer::cached(model)?;
+    let Some(nrm) = cloud.normals.as_deref() else {
+        return Err(PipelineError::BadParameter {
+            stage: "sharpness",
+            message: "the cloud has no normals".into(),
+        });
+    };
+    let s = crate::sharpness::compute(&cloud.positions, nrm, &m, radius, progress)?;
+    if progress.is_cancelled() {
+        return Err(PipelineError::Cancelled);
+    }
+    // Lengths match by construction.
+    let _ = cloud.set_attribute("sharpness", crate::cloud::AttrData::F32(s));
     Ok(())
 }

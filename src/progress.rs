@@ -52,6 +52,13 @@ impl Progress {
         self.cancel.load(Ordering::Relaxed)
     }
 
+    /// Reports `fraction` of `step` done to the sink (bars are driven by `map_indexed`).
+    pub fn report(&self, step: &str, fraction: f32) {
+        if let Some(s) = &self.sink {
+            s(step, fraction);
+        }
+    }
+
     /// Maps `f` over `0..n` in parallel, in index order, reporting progress per chunk.
     /// After cancellation the remaining chunks are skipped and filled with `T::default()`.
     pub fn map_indexed<T, F>(&self, n: usize, step: &str, f: F) -> Vec<T>

@@ -680,8 +680,21 @@ async fn job_events(
 /// List the loaded models.
 #[utoipa::path(get, path = "/v1/models", responses((status = 200, body = Vec<ModelInfo>)), tag = "models")]
 async fn list_models() -> Json<Vec<ModelInfo>> {
-    // No stage needs a model yet; sharpness models will be listed here once they ship.
-    Json(Vec::new())
+    let models = crate::infer::list()
+        .into_iter()
+        .map(|e| ModelInfo {
+            inputs: e
+                .representation
+                .get("name")
+                .and_then(|v| v.as_str())
+                .unwrap_or("unknown")
+                .to_string(),
+            name: e.name,
+            version: e.version,
+            sha256: e.sha256,
+        })
+        .collect();
+    Json(models)
 }
 
 /// Liveness: the process answers.
@@ -690,7 +703,7 @@ async fn healthz() -> &'static str {
     "ok"
 }
 
-/// Readiness: the job store and blob store accept writes and the models are loaded.
+/// Readiness: the job store and blob store accept writes and every model in the manifest loads.
 #[utoipa::path(get, path = "/readyz", responses((status = 200, description = "Ready", body = String), (status = 503, body = Problem, content_type = "application/problem+json")), tag = "ops")]
 async fn readyz(State(app): State<Arc<App>>) -> Response {
     let store = app.store.ping().await.map_err(|e| e.to_string());

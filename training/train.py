@@ -1,0 +1,175 @@
+"""Train the sharpness CNN with a spatial transformer on Cartesian heightmaps (thesis §3.2.2.2,
+Fig. 16), export ONNX plus golden input/output files, and update models/manifest.json.
+
+    python training/train.py --data DIR [--epochs 6] [--seed 0] [--device cpu|cuda]
+
+DIR is written by `crease dataset sharpness --representation heightmap`. See training/README.md.
+"""
+
+import argparse
+import hashlib
+import json
+import logging
+import os
+import time
+
+import numpy as np
+import torch
+from torch import nn
+import torch.nn.functional as F
+
+NAME = "sharpness-hm-stn"
+VERSION = "1"
+
+
+def block(cin, cout):
+    return nn.Sequential(nn.Conv2d(cin, cout, 3, stride=2, padding=1, bias=False), nn.BatchNorm2d(cout), nn.SiLU())
+
+
+class Net(nn.Module):
+    """Strided conv + batch norm + swish; the localization net mirrors it with 8 kernels."""
+
+    def __init__(self, size=64, width=16):
+        super().__init__()
+        self.loc = nn.Sequential(block(1, 8), block(8, 8), block(8, 8), block(8, 8), nn.Flatten(),
+                                 nn.Linear(8 * (size // 16) ** 2, 32), nn.SiLU(), nn.Linear(32, 6))
+        nn.init.zeros_(self.loc[-1].weight)
+        with torch.no_grad():
+            self.loc[-1].bias.copy_(torch.tensor([1.0, 0.0, 0.0, 0.0, 1.0, 0.0]))
+        self.body = nn.Sequential(block(1, width), block(width, 2 * width), block(2 * width, 2 * width),
+                                  block(2 * width, 4 * width), nn.Flatten(),
+                                  nn.Linear(4 * width * (size // 16) ** 2, 64), nn.SiLU(), nn.Linear(64, 1))
+
+    def forward(self, x):
+        theta = self.loc(x).view(-1, 2, 3)
+        grid = F.affine_grid(theta, list(x.shape), align_corners=False)
+        x = F.grid_sample(x, grid, align_corners=False, padding_mode="zeros")
+        return self.body(x)
+
+
+def sha256(path):
+    with open(path, "rb") as f:
+        return hashlib.sha256(f.read()).hexdigest()
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--data", required=True)
+    ap.add_argument("--epochs", type=int, default=6)
+    ap.add_argument("--batch", type=int, default=128)
+    ap.add_argument("--lr", type=float, default=2e-3)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--weight-decay", type=float, default=1e-3)
+    ap.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--models", default=os.path.join(os.path.dirname(__file__), "..", "models"))
+    ap.add_argument("--log", default=os.path.join(os.path.dirname(__file__), "logs", "train.log"))
+    a = ap.parse_args()
+
+    os.makedirs(os.path.dirname(a.log), exist_ok=True)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s",
+                        handlers=[logging.FileHandler(a.log), logging.StreamHandler()])
+    torch.manual_seed(a.seed)
+    np.random.seed(a.seed)
+    torch.set_num_threads(a.threads)
+
+    meta = json.load(open(os.path.join(a.data, "meta.json")))
+    x = np.load(os.path.join(a.data, "x.npy"), mmap_mode="r")
+    y = np.load(os.path.join(a.data, "y.npy")).astype(np.float32)
+    n, _, k, _ = x.shape
+    rng = np.random.default_rng(a.seed)
+    order = rng.permutation(n)
+    n_val = max(1, n // 20)
+    val, train = np.sort(order[:n_val]), order[n_val:]
+    # Rows near features are rarer; draw them twice as often.
+    w = np.where(y[train] > 0, 2.0, 1.0)
+    w /= w.sum()
+    logging.info("data %s: %d rows (%d val), %.1f%% with s>0, dataset %s, device %s",
+                 a.data, n, n_val, 100 * (y > 0).mean(), meta["dataset_id"], a.device)
+
+    dev = torch.device(a.device)
+    net = Net(size=k).to(dev)
+    params = sum(p.numel() for p in net.parameters())
+    opt = torch.optim.AdamW(net.parameters(), lr=a.lr, weight_decay=a.weight_decay)
+    steps = a.epochs * (len(train) // a.batch)
+    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=a.lr, total_steps=steps)
+    xv = torch.from_numpy(np.ascontiguousarray(x[val])).to(dev)
+    yv = torch.from_numpy(y[val]).to(dev)
+
+    def evaluate():
+        net.eval()
+        with torch.no_grad():
+            p = torch.cat([net(xv[i:i + 512]).squeeze(1) for i in range(0, n_val, 512)])
+        net.train()
+        return float(F.mse_loss(p.clamp(0, 1), yv)), float((yv ** 2).mean())
+
+    t0 = time.time()
+    best = (float("inf"), None, 0)
+    for epoch in range(a.epochs):
+        picks = rng.choice(train, size=len(train), p=w)
+        total = 0.0
+        for b in range(len(train) // a.batch):
+            idx = np.sort(picks[b * a.batch:(b + 1) * a.batch])
+            xb = torch.from_numpy(np.ascontiguousarray(x[idx])).to(dev)
+            yb = torch.from_numpy(y[idx]).to(dev)
+            loss = F.mse_loss(net(xb).squeeze(1), yb)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            sched.step()
+            total += loss.item()
+        mse, zero = evaluate()
+        logging.info("epoch %d: train loss %.5f, val MSE %.5f (all-zero %.5f), %.0f s",
+                     epoch + 1, total / max(1, len(train) // a.batch), mse, zero, time.time() - t0)
+        if mse < best[0]:
+            best = (mse, {k: v.detach().clone() for k, v in net.state_dict().items()}, epoch + 1)
+    # Early stopping: keep the epoch with the lowest validation error.
+    net.load_state_dict(best[1])
+    logging.info("keeping epoch %d (val MSE %.5f)", best[2], best[0])
+
+    net.eval().cpu()
+    os.makedirs(a.models, exist_ok=True)
+    onnx_path = os.path.join(a.models, NAME + ".onnx")
+    dummy = torch.zeros(2, 1, k, k)
+    torch.onnx.export(net, dummy, onnx_path, input_names=["heightmap"], output_names=["sharpness"],
+                      dynamic_axes={"heightmap": {0: "n"}, "sharpness": {0: "n"}}, opset_version=20, dynamo=False)
+    # Golden rows: the first validation rows, which cover several sources.
+    gin = np.ascontiguousarray(x[val[:16]]).astype(np.float32)
+    with torch.no_grad():
+        gout = net(torch.from_numpy(gin)).numpy().astype(np.float32)
+    np.save(os.path.join(a.models, NAME + ".golden.in.npy"), gin)
+    np.save(os.path.join(a.models, NAME + ".golden.out.npy"), gout)
+
+    manifest_path = os.path.join(a.models, "manifest.json")
+    manifest = json.load(open(manifest_path)) if os.path.exists(manifest_path) else {"models": []}
+    manifest["models"] = [m for m in manifest["models"] if m["name"] != NAME]
+    mse, zero = evaluate()
+    manifest["models"].append({
+        "name": NAME,
+        "version": VERSION,
+        "file": NAME + ".onnx",
+        "sha256": sha256(onnx_path),
+        "bytes": os.path.getsize(onnx_path),
+        "parameters": params,
+        "opset": 20,
+        "inputs": {"heightmap": ["n", 1, k, k]},
+        "outputs": {"sharpness": ["n", 1]},
+        "representation": dict(meta["contract"], name="heightmap"),
+        "dataset_id": meta["dataset_id"],
+        "dataset_spec": meta["spec"],
+        "seed": a.seed,
+        "epochs": a.epochs,
+        "best_epoch": best[2],
+        "weight_decay": a.weight_decay,
+        "golden": {"input": NAME + ".golden.in.npy", "output": NAME + ".golden.out.npy"},
+        "metrics": {"val_mse": mse, "val_mse_all_zero": zero},
+    })
+    with open(manifest_path, "w") as f:
+        json.dump(manifest, f, indent=2)
+        f.write("\n")
+    logging.info("wrote %s (%d parameters, %d bytes), val MSE %.5f vs all-zero %.5f",
+                 onnx_path, params, os.path.getsize(onnx_path), mse, zero)
+
+
+if __name__ == "__main__":
+    main()
