@@ -615,3 +615,43 @@ async fn request_timeouts_do_not_cut_event_streams() {
     );
     assert_eq!(evs.last().unwrap().2["state"], "succeeded");
 }
+
+#[tokio::test]
+async fn new_stages_run_through_the_same_api() {
+    let (_d, dir) = tmp();
+    let s = Server::start(&dir.join("data"), &["--workers", "1"], &[]);
+    let models: Value = client()
+        .get(format!("{}/v1/models", s.url))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(models[0]["name"], "sharpness-hm-stn", "{models}");
+    assert_eq!(
+        client()
+            .get(format!("{}/readyz", s.url))
+            .send()
+            .await
+            .unwrap()
+            .status(),
+        200,
+        "models load"
+    );
+    let id = submit_ok(&s, "pipeline=sharpness", cloud(3_000)).await;
+    let j = wait_state(&s, &id, &["succeeded", "failed"], 120).await;
+    assert_eq!(j["state"], "succeeded", "{j}");
+    let body = client()
+        .get(format!("{}/v1/jobs/{id}/result", s.url))
+        .send()
+        .await
+        .unwrap()
+        .bytes()
+        .await
+        .unwrap();
+    let out = ply::parse(&body).unwrap().cloud;
+    let sharp = out.attribute_f32("sharpness").expect("sharpness column");
+    assert_eq!(sharp.len(), 3_000);
+    assert!(sharp.iter().all(|v| (0.0..=1.0).contains(v)));
+}
