@@ -138,18 +138,8 @@ pub enum Command {
         /// Number of points.
         #[arg(long)]
         points: usize,
-        /// Gaussian noise along the normals, sigma in δ of the clean samples.
-        #[arg(long, default_value_t = 0.0)]
-        noise: f32,
-        /// Random seed.
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        /// Sampling method.
-        #[arg(long, value_enum, default_value_t = SampleMethod::Uniform)]
-        method: SampleMethod,
-        /// Write ASCII PLY.
-        #[arg(long)]
-        ascii: bool,
+        #[command(flatten)]
+        sample: SampleArgs,
         /// Add `sharpness_gt` from the mesh edges with a dihedral angle over 30°.
         #[arg(long)]
         sharpness_gt: bool,
@@ -184,18 +174,8 @@ pub enum Command {
         /// Number of points.
         #[arg(long, default_value_t = 20_000)]
         points: usize,
-        /// Gaussian noise along the normals, sigma in δ of the clean samples.
-        #[arg(long, default_value_t = 0.0)]
-        noise: f32,
-        /// Random seed.
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        /// Sampling method.
-        #[arg(long, value_enum, default_value_t = SampleMethod::Uniform)]
-        method: SampleMethod,
-        /// Write ASCII PLY.
-        #[arg(long)]
-        ascii: bool,
+        #[command(flatten)]
+        sample: SampleArgs,
     },
     /// Write a training dataset (NPY tensors plus meta.json).
     Dataset {
@@ -285,6 +265,44 @@ pub enum Command {
         #[command(flatten)]
         read: InputArgs,
     },
+}
+
+/// Options shared by the commands that sample surfaces.
+#[derive(Debug, Args, Clone)]
+pub struct SampleArgs {
+    /// Gaussian noise along the normals, sigma in δ of the clean samples.
+    #[arg(long, default_value_t = 0.0)]
+    pub noise: f32,
+    /// Random seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Sampling method.
+    #[arg(long, value_enum, default_value_t = SampleMethod::Uniform)]
+    pub method: SampleMethod,
+    /// Write ASCII PLY.
+    #[arg(long)]
+    pub ascii: bool,
+}
+
+/// Adds noise of `a.noise`·`delta` along the normals, then writes `cloud` to `output`.
+fn write_sampled(
+    mut cloud: crate::cloud::PointCloud,
+    delta: f32,
+    a: &SampleArgs,
+    output: &std::path::Path,
+) -> Result<(), CliError> {
+    if a.noise > 0.0 {
+        sampling::add_normal_noise(&mut cloud, a.noise * delta, a.seed);
+    }
+    io::write_cloud(
+        output,
+        &cloud,
+        &WriteOptions {
+            ascii: a.ascii,
+            ..Default::default()
+        },
+    )?;
+    Ok(())
 }
 
 /// Dataset purposes.
@@ -482,60 +500,31 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
             shape,
             output,
             points,
-            noise,
-            seed,
-            method,
-            ascii,
+            sample,
         } => {
-            check_counts(points, noise)?;
+            check_counts(points, sample.noise)?;
             let (mut cloud, features) =
-                crate::synth::sample_shape_with(shape, points, seed, method);
+                crate::synth::sample_shape_with(shape, points, sample.seed, sample.method);
             let d = crate::synth::attach_ground_truth(&mut cloud, &features, false);
-            if noise > 0.0 {
-                sampling::add_normal_noise(&mut cloud, noise * d, seed);
-            }
-            io::write_cloud(
-                &output,
-                &cloud,
-                &WriteOptions {
-                    ascii,
-                    ..Default::default()
-                },
-            )?;
+            write_sampled(cloud, d, &sample, &output)?;
         }
         Command::Sample {
             mesh,
             output,
             points,
-            noise,
-            seed,
-            method,
-            ascii,
+            sample,
             sharpness_gt,
         } => {
-            check_counts(points, noise)?;
+            check_counts(points, sample.noise)?;
             let m = io::read_mesh(&mesh)?;
-            let mut cloud = match method {
-                SampleMethod::Uniform => sampling::sample_uniform(&m, points, seed),
-                SampleMethod::Poisson => sampling::sample_poisson(&m, points, seed),
-            };
+            let mut cloud = sampling::sample_mesh(&m, points, sample.seed, sample.method);
             let d = if sharpness_gt {
                 let features = crate::synth::mesh_features(&m, crate::synth::DIHEDRAL_DEGREES);
                 crate::synth::attach_ground_truth(&mut cloud, &features, true)
             } else {
                 delta(&cloud.positions, &KdTree::new(&cloud.positions))
             };
-            if noise > 0.0 {
-                sampling::add_normal_noise(&mut cloud, noise * d, seed);
-            }
-            io::write_cloud(
-                &output,
-                &cloud,
-                &WriteOptions {
-                    ascii,
-                    ..Default::default()
-                },
-            )?;
+            write_sampled(cloud, d, &sample, &output)?;
         }
         Command::Dataset {
             kind: DatasetKind::Sharpness,

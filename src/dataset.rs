@@ -117,10 +117,7 @@ fn sources(
     for (i, path) in spec.meshes.iter().enumerate() {
         let mesh: TriMesh = crate::io::read_mesh(path)?;
         let s = seed ^ ((100 + i) as u64 * 0x9e37);
-        let clean = match method {
-            SampleMethod::Uniform => sampling::sample_uniform(&mesh, spec.points, s),
-            SampleMethod::Poisson => sampling::sample_poisson(&mesh, spec.points, s),
-        };
+        let clean = sampling::sample_mesh(&mesh, spec.points, s, method);
         let features = synth::mesh_features(&mesh, synth::DIHEDRAL_DEGREES);
         let name = path.file_name().map_or_else(
             || path.display().to_string(),

@@ -21,6 +21,14 @@ pub enum SampleMethod {
     Poisson,
 }
 
+/// `n` samples of `mesh` by `method`, reproducible from `seed`.
+pub fn sample_mesh(mesh: &TriMesh, n: usize, seed: u64, method: SampleMethod) -> PointCloud {
+    match method {
+        SampleMethod::Uniform => sample_uniform(mesh, n, seed),
+        SampleMethod::Poisson => sample_poisson(mesh, n, seed),
+    }
+}
+
 /// `n` area-uniform samples with face normals, reproducible from `seed`.
 pub fn sample_uniform(mesh: &TriMesh, n: usize, seed: u64) -> PointCloud {
     let mut cdf = Vec::with_capacity(mesh.faces.len());
