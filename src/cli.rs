@@ -163,6 +163,84 @@ pub enum Command {
         #[command(flatten)]
         read: InputArgs,
     },
+    /// Feature-aware smoothing that keeps sharp edges and places points on them (§3.3).
+    Smooth {
+        /// Input cloud (uses its `sharpness` if present, else computes it).
+        input: PathBuf,
+        /// Output cloud: input points in input order, then points placed on edges (edge = 1).
+        #[arg(short, long)]
+        output: PathBuf,
+        /// Smoothing radius R in δ.
+        #[arg(long, default_value_t = crate::smooth::DEFAULT_RADIUS)]
+        radius: f32,
+        /// Sharpness model, used when the input has no `sharpness`.
+        #[arg(long, default_value = crate::sharpness::DEFAULT_MODEL)]
+        model: String,
+        /// How neighbours across edges are excluded.
+        #[arg(long, value_enum, default_value_t = crate::smooth::Method::Kernel)]
+        method: crate::smooth::Method,
+        /// Smoothing passes.
+        #[arg(long, default_value_t = 1)]
+        iterations: usize,
+        /// Barrier sharpness s_min.
+        #[arg(long, default_value_t = crate::smooth::S_MIN)]
+        s_min: f32,
+        /// Do not add points on the edges.
+        #[arg(long)]
+        no_edge_points: bool,
+        /// Write ASCII PLY.
+        #[arg(long)]
+        ascii: bool,
+        #[command(flatten)]
+        read: InputArgs,
+    },
+    /// Segment the surface into smooth patches (adds `patch`, §3.3.3).
+    Segment {
+        /// Input cloud (uses its `sharpness` if present, else computes it).
+        input: PathBuf,
+        /// Output cloud.
+        #[arg(short, long)]
+        output: PathBuf,
+        /// Joining rule.
+        #[arg(long, value_enum, default_value_t = crate::segment::SegmentMethod::Weights)]
+        method: crate::segment::SegmentMethod,
+        /// Flood-fill radius in δ.
+        #[arg(long, default_value_t = 4.0)]
+        radius: f32,
+        /// Patches with fewer points are merged into their neighbours.
+        #[arg(long, default_value_t = 30)]
+        min_patch: usize,
+        /// Sharpness model, used when the input has no `sharpness`.
+        #[arg(long, default_value = crate::sharpness::DEFAULT_MODEL)]
+        model: String,
+        /// Write ASCII PLY.
+        #[arg(long)]
+        ascii: bool,
+        #[command(flatten)]
+        read: InputArgs,
+    },
+    /// Extract the edge graph of sharp features (§3.3.4): PLY (vertex + edge) or OBJ (`l`).
+    Edges {
+        /// Input cloud (uses its `sharpness` if present, else computes it).
+        input: PathBuf,
+        /// Output graph: .ply or .obj.
+        #[arg(short, long)]
+        output: PathBuf,
+        /// Step length r_n in δ.
+        #[arg(long, default_value_t = 3.0)]
+        step: f32,
+        /// Sharpness threshold for edge points.
+        #[arg(long, default_value_t = 0.35)]
+        threshold: f32,
+        /// Sharpness model, used when the input has no `sharpness`.
+        #[arg(long, default_value = crate::sharpness::DEFAULT_MODEL)]
+        model: String,
+        /// Write ASCII PLY.
+        #[arg(long)]
+        ascii: bool,
+        #[command(flatten)]
+        read: InputArgs,
+    },
     /// Generate a training or evaluation shape with exact ground-truth sharpness.
     Synth {
         /// Shape to generate.
@@ -299,6 +377,42 @@ fn write_sampled(
         &cloud,
         &WriteOptions {
             ascii: a.ascii,
+            ..Default::default()
+        },
+    )?;
+    Ok(())
+}
+
+/// Computes normals and sharpness with `model` when the cloud has no `sharpness`.
+fn with_sharpness(
+    cloud: &mut crate::cloud::PointCloud,
+    model: &str,
+    progress: &Progress,
+) -> Result<(), CliError> {
+    if cloud.attribute("sharpness").is_none() {
+        pipeline::run(
+            cloud,
+            &[pipeline::Stage::Sharpness {
+                model: model.to_string(),
+                radius: crate::sharpness::DEFAULT_RADIUS,
+            }],
+            progress,
+        )?;
+    }
+    Ok(())
+}
+
+/// Writes `cloud` to `output` (binary PLY unless `ascii`).
+fn write_plain(
+    output: &std::path::Path,
+    cloud: &crate::cloud::PointCloud,
+    ascii: bool,
+) -> Result<(), CliError> {
+    io::write_cloud(
+        output,
+        cloud,
+        &WriteOptions {
+            ascii,
             ..Default::default()
         },
     )?;
@@ -588,6 +702,107 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
                     ..Default::default()
                 },
             )?;
+        }
+        Command::Smooth {
+            input,
+            output,
+            radius,
+            model,
+            method,
+            iterations,
+            s_min,
+            no_edge_points,
+            ascii,
+            read,
+        } => {
+            if !(0.0..=1.0).contains(&s_min) {
+                return Err(CliError::Usage(format!("--s-min {s_min}: use 0 to 1")));
+            }
+            let mut cloud = io::read_cloud(&input, &read.read_options())?;
+            with_sharpness(&mut cloud, &model, &progress)?;
+            let p = crate::smooth::Params {
+                radius,
+                s_min,
+                iterations,
+                method,
+                place_edges: !no_edge_points,
+            };
+            pipeline::smooth_cloud(&mut cloud, &p, &progress)?;
+            write_plain(&output, &cloud, ascii)?;
+        }
+        Command::Segment {
+            input,
+            output,
+            method,
+            radius,
+            min_patch,
+            model,
+            ascii,
+            read,
+        } => {
+            if !(radius > 0.0 && radius <= 50.0) {
+                return Err(CliError::Usage(format!("--radius {radius}: use (0, 50] δ")));
+            }
+            let mut cloud = io::read_cloud(&input, &read.read_options())?;
+            with_sharpness(&mut cloud, &model, &progress)?;
+            let p = crate::segment::SegmentParams {
+                radius,
+                min_patch,
+                method,
+                ..Default::default()
+            };
+            pipeline::segment_cloud(&mut cloud, &p, &progress)?;
+            write_plain(&output, &cloud, ascii)?;
+        }
+        Command::Edges {
+            input,
+            output,
+            step,
+            threshold,
+            model,
+            ascii,
+            read,
+        } => {
+            if !(step > 0.0 && step <= 20.0) {
+                return Err(CliError::Usage(format!("--step {step}: use (0, 20] δ")));
+            }
+            if !(threshold > 0.0 && threshold < 1.0) {
+                return Err(CliError::Usage(format!(
+                    "--threshold {threshold}: use (0, 1)"
+                )));
+            }
+            let ext = output
+                .extension()
+                .and_then(|e| e.to_str())
+                .map(str::to_ascii_lowercase);
+            if !matches!(ext.as_deref(), Some("ply" | "obj")) {
+                return Err(CliError::Usage(format!(
+                    "{}: the edge graph is written as .ply or .obj",
+                    output.display()
+                )));
+            }
+            let mut cloud = io::read_cloud(&input, &read.read_options())?;
+            with_sharpness(&mut cloud, &model, &progress)?;
+            let p = crate::edges::EdgeParams {
+                step,
+                threshold,
+                ..Default::default()
+            };
+            let g = pipeline::edge_graph(&mut cloud, &p, &progress)?;
+            let bytes = if ext.as_deref() == Some("obj") {
+                g.to_obj().into_bytes()
+            } else {
+                g.to_ply(ascii)
+            };
+            io::write_atomic(&output, &bytes)?;
+            eprintln!(
+                "{}: {} vertices ({} corners), {} segments, {} graph edges",
+                output.display(),
+                g.points.len(),
+                g.corner.iter().filter(|&&c| c).count(),
+                g.edges.len(),
+                g.chains().len()
+            );
         }
         Command::Serve(a) => {
             let config = serve_config(a)?;

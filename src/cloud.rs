@@ -143,6 +143,22 @@ impl PointCloud {
         Ok(())
     }
 
+    /// Appends points (with normals when the cloud has them); other columns get zeros.
+    pub fn append(&mut self, positions: &[Vec3], normals: &[Vec3]) {
+        self.positions.extend_from_slice(positions);
+        if let Some(n) = &mut self.normals {
+            n.extend_from_slice(normals);
+            n.resize(self.positions.len(), Vec3::Z);
+        }
+        let len = self.positions.len();
+        for a in &mut self.attributes {
+            match &mut a.data {
+                AttrData::F32(v) => v.resize(len, 0.0),
+                AttrData::U32(v) => v.resize(len, 0),
+            }
+        }
+    }
+
     /// Axis-aligned bounding box `(min, max)`; `None` when empty.
     pub fn bbox(&self) -> Option<(Vec3, Vec3)> {
         bbox(&self.positions)

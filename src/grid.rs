@@ -42,6 +42,8 @@ pub struct RadialGrid {
     pub center: Vec3,
     /// Surface normal at the centre.
     pub normal: Vec3,
+    /// Interpolated surface attribute at the centre (0 without one).
+    pub center_value: f32,
     /// First tangent direction (spoke angle 0).
     pub tangent: Vec3,
     /// Grid points on the surface.
@@ -102,6 +104,7 @@ pub fn unfold_into(
     let (t1, t2) = (t1 * ca + t2 * sa, t2 * ca - t1 * sa);
     out.center = c.point;
     out.normal = c.normal;
+    out.center_value = c.value;
     out.tangent = t1;
     let h = params.radius / ni as f32;
     for j in 0..nj {

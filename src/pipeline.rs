@@ -7,9 +7,12 @@ use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 use crate::cloud::PointCloud;
+use crate::edges::{self, EdgeGraph, EdgeParams};
 use crate::mls::{Scratch, Surface};
 use crate::normals;
 use crate::progress::Progress;
+use crate::segment;
+use crate::smooth::{self, Field};
 use crate::spatial::{delta, KdTree};
 
 /// Errors raised inside stages.
@@ -73,6 +76,39 @@ pub enum Stage {
         #[serde(default = "default_sharpness_radius")]
         radius: f32,
     },
+    /// Feature-aware smoothing with radius `radius`·δ; appends points placed on sharp edges
+    /// (`edge` = 1) after the input points. Computes sharpness first when it is missing.
+    Smooth {
+        /// Smoothing radius R in δ.
+        #[serde(default = "default_smooth_radius")]
+        radius: f32,
+        /// How neighbours across edges are excluded.
+        #[serde(default)]
+        method: smooth::Method,
+        /// Smoothing passes.
+        #[serde(default = "default_iterations")]
+        iterations: usize,
+        /// Place clones of near-edge points on the edges.
+        #[serde(default = "default_true")]
+        place_edges: bool,
+    },
+    /// A `patch` id per point (0 = largest patch) from flood fill bounded by sharp edges.
+    /// Computes sharpness first when it is missing.
+    Segment {
+        /// Joining rule.
+        #[serde(default)]
+        method: segment::SegmentMethod,
+    },
+}
+
+fn default_smooth_radius() -> f32 {
+    smooth::DEFAULT_RADIUS
+}
+fn default_iterations() -> usize {
+    1
+}
+fn default_true() -> bool {
+    true
 }
 
 fn default_model() -> String {
@@ -96,6 +132,8 @@ impl Stage {
             Stage::Normals { .. } => "normals",
             Stage::Project { .. } => "project",
             Stage::Sharpness { .. } => "sharpness",
+            Stage::Smooth { .. } => "smooth",
+            Stage::Segment { .. } => "segment",
         }
     }
 }
@@ -123,6 +161,28 @@ pub fn run(
                     compute_normals(cloud, normals::DEFAULT_K, progress)?;
                 }
                 sharpness(cloud, model, *radius, progress)?;
+            }
+            Stage::Smooth {
+                radius,
+                method,
+                iterations,
+                place_edges,
+            } => {
+                let p = smooth::Params {
+                    radius: *radius,
+                    method: *method,
+                    iterations: *iterations,
+                    place_edges: *place_edges,
+                    ..Default::default()
+                };
+                smooth_cloud(cloud, &p, progress)?;
+            }
+            Stage::Segment { method } => {
+                let p = segment::SegmentParams {
+                    method: *method,
+                    ..Default::default()
+                };
+                segment_cloud(cloud, &p, progress)?;
             }
         }
     }
@@ -236,4 +296,144 @@ pub fn sharpness(
     // Lengths match by construction.
     let _ = cloud.set_attribute("sharpness", crate::cloud::AttrData::F32(s));
     Ok(())
+}
+
+/// Adds normals and the default sharpness field where the cloud lacks them; returns the
+/// sharpness column.
+fn ensure_sharpness(
+    cloud: &mut PointCloud,
+    stage: &'static str,
+    progress: &Progress,
+) -> Result<Vec<f32>, PipelineError> {
+    if cloud.len() < 8 {
+        return Err(PipelineError::TooFewPoints {
+            stage,
+            need: 8,
+            have: cloud.len(),
+        });
+    }
+    if cloud.normals.is_none() {
+        compute_normals(cloud, normals::DEFAULT_K, progress)?;
+    }
+    let have = cloud
+        .attribute("sharpness")
+        .map(|a| (0..a.len()).map(|i| a.get_f32(i).clamp(0.0, 1.0)).collect());
+    match have {
+        Some(s) => Ok(s),
+        None => {
+            sharpness(
+                cloud,
+                crate::sharpness::DEFAULT_MODEL,
+                crate::sharpness::DEFAULT_RADIUS,
+                progress,
+            )?;
+            Ok(cloud
+                .attribute_f32("sharpness")
+                .map(<[f32]>::to_vec)
+                .unwrap_or_default())
+        }
+    }
+}
+
+/// Smooths the cloud (§3.3) and appends the points placed on edges with `edge` = 1.
+pub fn smooth_cloud(
+    cloud: &mut PointCloud,
+    p: &smooth::Params,
+    progress: &Progress,
+) -> Result<(), PipelineError> {
+    if !(p.radius > 0.0 && p.radius <= 50.0) {
+        return Err(PipelineError::BadParameter {
+            stage: "smooth",
+            message: format!("radius = {}; use (0, 50] δ", p.radius),
+        });
+    }
+    if !(1..=20).contains(&p.iterations) {
+        return Err(PipelineError::BadParameter {
+            stage: "smooth",
+            message: format!("iterations = {}; use 1 to 20", p.iterations),
+        });
+    }
+    let mut s = ensure_sharpness(cloud, "smooth", progress)?;
+    let tree = KdTree::new(&cloud.positions);
+    let d = delta(&cloud.positions, &tree);
+    let nrm = cloud.normals.clone().unwrap_or_default();
+    let graph = if p.method.needs_graph() {
+        let f = Field {
+            positions: &cloud.positions,
+            normals: &nrm,
+            sharpness: &s,
+            tree: &tree,
+            delta: d,
+        };
+        Some(edges::extract(&f, &EdgeParams::default(), progress))
+    } else {
+        None
+    };
+    let out = smooth::smooth(&cloud.positions, &nrm, &s, d, p, graph.as_ref(), progress);
+    if progress.is_cancelled() {
+        return Err(PipelineError::Cancelled);
+    }
+    let n0 = cloud.len();
+    let mut edge: Vec<u32> = match cloud.attribute("edge") {
+        Some(a) => (0..n0).map(|i| a.get_f32(i) as u32).collect(),
+        None => vec![0; n0],
+    };
+    cloud.positions = out.positions;
+    cloud.normals = Some(out.normals);
+    cloud.append(&out.edge_positions, &out.edge_normals);
+    s.extend_from_slice(&out.edge_sharpness);
+    edge.resize(cloud.len(), 1);
+    // Lengths match by construction.
+    let _ = cloud.set_attribute("sharpness", crate::cloud::AttrData::F32(s));
+    let _ = cloud.set_attribute("edge", crate::cloud::AttrData::U32(edge));
+    Ok(())
+}
+
+/// Adds the `patch` column (§3.3.3).
+pub fn segment_cloud(
+    cloud: &mut PointCloud,
+    p: &segment::SegmentParams,
+    progress: &Progress,
+) -> Result<(), PipelineError> {
+    let s = ensure_sharpness(cloud, "segment", progress)?;
+    let tree = KdTree::new(&cloud.positions);
+    let d = delta(&cloud.positions, &tree);
+    let nrm = cloud.normals.clone().unwrap_or_default();
+    let f = Field {
+        positions: &cloud.positions,
+        normals: &nrm,
+        sharpness: &s,
+        tree: &tree,
+        delta: d,
+    };
+    let patch = segment::segment(&f, p, progress);
+    if progress.is_cancelled() {
+        return Err(PipelineError::Cancelled);
+    }
+    let _ = cloud.set_attribute("patch", crate::cloud::AttrData::U32(patch));
+    Ok(())
+}
+
+/// Extracts the edge graph (§3.3.4) of the cloud.
+pub fn edge_graph(
+    cloud: &mut PointCloud,
+    p: &EdgeParams,
+    progress: &Progress,
+) -> Result<EdgeGraph, PipelineError> {
+    let s = ensure_sharpness(cloud, "edges", progress)?;
+    let tree = KdTree::new(&cloud.positions);
+    let d = delta(&cloud.positions, &tree);
+    let nrm = cloud.normals.clone().unwrap_or_default();
+    let f = Field {
+        positions: &cloud.positions,
+        normals: &nrm,
+        sharpness: &s,
+        tree: &tree,
+        delta: d,
+    };
+    let g = edges::extract(&f, p, progress);
+    if progress.is_cancelled() {
+        return Err(PipelineError::Cancelled);
+    }
+    Ok(g)
 }

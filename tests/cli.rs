@@ -341,3 +341,78 @@ fn dataset_writes_npy_tensors_and_metadata() {
     ]);
     assert_eq!(o.status.code(), Some(2));
 }
+
+#[test]
+fn smooth_segment_and_edges_run_on_a_noisy_cube() {
+    let f = Fixture::new();
+    let (cube, s) = (f.p("cube.ply"), f.p("cube-s.ply"));
+    let seed = ["--seed", "2", "--noise", "1"];
+    ok(&[
+        &["sample", &f.p("cube.obj"), "-o", &cube, "--points", "8000"],
+        &seed[..],
+    ]
+    .concat());
+    ok(&["sharpness", &cube, "-o", &s]);
+    let read = |p: &str| {
+        crease::io::read_cloud(Path::new(p), &crease::io::ReadOptions::default()).unwrap()
+    };
+    let input = read(&s);
+
+    // smooth: the input points first and in order, then the edge points (edge = 1).
+    ok(&["smooth", &s, "-o", &f.p("smooth.ply")]);
+    let out = read(&f.p("smooth.ply"));
+    assert!(out.len() > input.len(), "no points were placed on edges");
+    let edge = match out.attribute("edge").expect("edge column") {
+        crease::cloud::AttrData::U32(v) => v.clone(),
+        other => panic!("edge column {other:?}"),
+    };
+    assert!(edge[..input.len()].iter().all(|&e| e == 0));
+    assert!(edge[input.len()..].iter().all(|&e| e == 1));
+    let moved = input
+        .positions
+        .iter()
+        .zip(&out.positions)
+        .map(|(a, b)| a.distance(*b))
+        .fold(0.0f32, f32::max);
+    assert!(moved > 0.0 && moved < 0.2, "largest move {moved}");
+    ok(&[
+        "smooth",
+        &s,
+        "-o",
+        &f.p("planes.ply"),
+        "--method",
+        "local-planes",
+        "--no-edge-points",
+    ]);
+    assert_eq!(read(&f.p("planes.ply")).len(), input.len());
+
+    // segment: a patch per point, several patches.
+    ok(&["segment", &s, "-o", &f.p("seg.ply")]);
+    let seg = read(&f.p("seg.ply"));
+    let patches = seg.attribute("patch").expect("patch column");
+    let k = (0..patches.len())
+        .map(|i| patches.get_f32(i) as u32)
+        .max()
+        .unwrap()
+        + 1;
+    assert!((2..=50).contains(&k), "{k} patches on a cube");
+
+    // edges: PLY with vertex + edge elements, or OBJ polylines.
+    ok(&["edges", &s, "-o", &f.p("g.ply"), "--ascii"]);
+    let text = std::fs::read_to_string(f.p("g.ply")).unwrap();
+    assert!(text.contains("element edge") && text.contains("property int vertex1"));
+    assert!(text.contains("property uchar corner"));
+    ok(&["edges", &s, "-o", &f.p("g.obj")]);
+    let obj = std::fs::read_to_string(f.p("g.obj")).unwrap();
+    assert!(obj.lines().any(|l| l.starts_with("l ")), "no polylines");
+
+    assert_bad_input(&["edges", &s, "-o", &f.p("g.xyz")], ".ply or .obj");
+    assert_bad_input(
+        &["smooth", &s, "-o", &f.p("x.ply"), "--s-min", "2"],
+        "--s-min",
+    );
+    assert_bad_input(
+        &["smooth", &f.p("nope.ply"), "-o", &f.p("x.ply")],
+        "nope.ply",
+    );
+}

@@ -1,0 +1,828 @@
+//! Feature-aware smoothing (thesis §3.3): the anisotropic Gaussian kernel of §3.3.2
+//! (Algorithm 3) shaped by the sharpness field, the barrier-plane variants of §3.3.1, and
+//! edge placement (clones of near-edge points climbing the sharpness field to its ridge).
+
+use glam::{Mat3, Vec3};
+use serde::{Deserialize, Serialize};
+
+use crate::edges::{Barrier, EdgeGraph};
+use crate::grid::{self, GridParams, RadialGrid};
+use crate::kernel::exp_neg;
+use crate::mls::{self, Scratch, Surface};
+use crate::progress::Progress;
+use crate::spatial::KdTree;
+
+/// Default smoothing radius R, in δ.
+pub const DEFAULT_RADIUS: f32 = 8.0;
+/// Sharpness a spoke's local maximum must exceed to be a barrier (s_min).
+pub const S_MIN: f32 = 0.3;
+/// Rise above the lowest sharpness seen so far on a spoke that makes a maximum a crossing;
+/// keeps noise along a ridge from cutting spokes that run along it.
+const RISE: f32 = 0.1;
+/// Largest distance from a neighbour to its grid triangle, in δ (thesis: 2δ; 3δ keeps the
+/// noisier points of a 1.5δ-noise scan).
+const TRIANGLE_SLACK: f32 = 3.0;
+/// Points at least this sharp are cloned and moved onto the ridge.
+const CLONE_MIN: f32 = 0.5;
+/// Farthest a clone may travel in its tangent plane, in δ.
+const CLONE_TRAVEL: f32 = 4.0;
+
+/// How neighbours across sharp edges are excluded from the weighted average.
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    Default,
+    PartialEq,
+    Eq,
+    Serialize,
+    Deserialize,
+    clap::ValueEnum,
+    utoipa::ToSchema,
+)]
+#[serde(rename_all = "kebab-case")]
+pub enum Method {
+    /// Anisotropic Gaussian on a radial grid, cut at sharpness ridges (§3.3.2).
+    #[default]
+    Kernel,
+    /// One barrier plane fitted to the sharp neighbours (§3.3.1.1).
+    LocalPlanes,
+    /// Barrier planes of the edge graph; a neighbour must be on the point's side of all (§3.3.1.2).
+    GraphAnd,
+    /// Barrier planes of the two nearest graph edges, each at its nearest vertex (§3.3.1.2).
+    GraphNearest2,
+}
+
+impl Method {
+    /// True when the method needs an edge graph.
+    pub fn needs_graph(self) -> bool {
+        matches!(self, Method::GraphAnd | Method::GraphNearest2)
+    }
+}
+
+/// Smoothing settings; radii in δ.
+#[derive(Debug, Clone, Copy)]
+pub struct Params {
+    /// Smoothing radius R in δ.
+    pub radius: f32,
+    /// Barrier sharpness s_min.
+    pub s_min: f32,
+    /// Smoothing passes.
+    pub iterations: usize,
+    /// Neighbour-exclusion method.
+    pub method: Method,
+    /// Also place clones of near-edge points on the edges.
+    pub place_edges: bool,
+}
+
+impl Default for Params {
+    fn default() -> Self {
+        Self {
+            radius: DEFAULT_RADIUS,
+            s_min: S_MIN,
+            iterations: 1,
+            method: Method::Kernel,
+            place_edges: true,
+        }
+    }
+}
+
+/// An oriented cloud with its sharpness field and kd-tree: what every kernel reads.
+pub struct Field<'a> {
+    /// Positions.
+    pub positions: &'a [Vec3],
+    /// Unit normals, consistently oriented.
+    pub normals: &'a [Vec3],
+    /// Sharpness in [0,1].
+    pub sharpness: &'a [f32],
+    /// Tree over `positions`.
+    pub tree: &'a KdTree,
+    /// δ of the cloud (input units).
+    pub delta: f32,
+}
+
+impl<'a> Field<'a> {
+    /// The MLS proxy surface (r = 3δ) that interpolates sharpness.
+    pub fn surface(&self) -> Surface<'a> {
+        Surface::new(
+            self.positions,
+            self.normals,
+            self.tree,
+            mls::DEFAULT_RADIUS * self.delta,
+        )
+        .with_attribute(self.sharpness)
+    }
+}
+
+/// Per-thread buffers for computing one point's neighbour weights.
+#[derive(Default)]
+pub struct KernelScratch {
+    mls: Scratch,
+    grid: RadialGrid,
+    gw: Vec<f32>,
+    rho: Vec<f32>,
+    near: Vec<u32>,
+    chains: Vec<(u32, u32, f32)>,
+    /// Neighbours of the last point, within R.
+    pub nbrs: Vec<u32>,
+    /// True when a barrier cut the last point's kernel.
+    pub cut: bool,
+    /// Their weights, parallel to `nbrs`.
+    pub weights: Vec<f32>,
+}
+
+impl KernelScratch {
+    /// Buffers sized for spoke walking.
+    pub fn new() -> Self {
+        Self {
+            mls: grid::spoke_scratch(),
+            ..Default::default()
+        }
+    }
+}
+
+/// Grid-point weights of Algorithm 3: along each spoke a Gaussian of the geodesic distance
+/// with σ = ⅓ of the distance to the barrier point (the one before the first sharpness
+/// maximum above `s_min`), and zero at and beyond the maximum. `out[i * spokes + j]`.
+pub fn grid_weights(g: &RadialGrid, s_min: f32, out: &mut Vec<f32>) -> bool {
+    let mut any_cut = false;
+    let (ni, nj) = (g.rings, g.spokes);
+    out.clear();
+    out.resize(ni * nj, 0.0);
+    for j in 0..nj {
+        let s = |i: usize| g.values[i * nj + j];
+        let mut lo = g.center_value;
+        let mut peak = None;
+        for i in 0..ni {
+            lo = lo.min(s(i));
+            if s(i) > s_min && s(i) - lo >= RISE {
+                let mut m = i;
+                while m + 1 < ni && s(m + 1) >= s(m) {
+                    m += 1;
+                }
+                peak = Some(m);
+                break;
+            }
+        }
+        let mut d = 0.0;
+        let mut prev = g.center;
+        for i in 0..ni {
+            let p = g.points[i * nj + j];
+            d += p.distance(prev);
+            prev = p;
+            out[i * nj + j] = d;
+        }
+        any_cut |= peak.is_some();
+        let (cut, barrier) = match peak {
+            Some(0) => (0, None),
+            Some(m) => (m, Some(m - 1)),
+            None => (ni, Some(ni - 1)),
+        };
+        let sigma = barrier.map_or(0.0, |b| out[b * nj + j] / 3.0);
+        for i in 0..ni {
+            let k = i * nj + j;
+            out[k] = if i >= cut || sigma <= 0.0 {
+                0.0
+            } else {
+                let d = out[k];
+                exp_neg(-d * d / (2.0 * sigma * sigma))
+            };
+        }
+    }
+    any_cut
+}
+
+/// Barycentric coordinates of `q` projected onto triangle `abc`, and its distance to the plane.
+fn barycentric(q: Vec3, a: Vec3, b: Vec3, c: Vec3) -> Option<([f32; 3], f32)> {
+    let (e0, e1, v) = (b - a, c - a, q - a);
+    let n = e0.cross(e1);
+    let n2 = n.length_squared();
+    if n2 <= 1e-30 {
+        return None;
+    }
+    let l1 = v.cross(e1).dot(n) / n2;
+    let l2 = e0.cross(v).dot(n) / n2;
+    Some(([1.0 - l1 - l2, l1, l2], v.dot(n) / n2.sqrt()))
+}
+
+/// Weight of neighbour `q` interpolated on the triangulated grid: its triangle is found from
+/// its polar coordinates (angle → spoke pair, radius → rings); zero when it lies beyond the
+/// grid or when any corner of its triangle has zero weight (beyond a barrier).
+fn locate_weight(g: &RadialGrid, gw: &[f32], rho: &[f32], q: Vec3, slack: f32) -> f32 {
+    let (ni, nj) = (g.rings, g.spokes);
+    let t2 = g.normal.cross(g.tangent);
+    let v = q - g.center;
+    let (x, y) = (v.dot(g.tangent), v.dot(t2));
+    let r = x.hypot(y);
+    let theta = y.atan2(x).rem_euclid(std::f32::consts::TAU);
+    let u = theta / (std::f32::consts::TAU / nj as f32) - 0.5;
+    let j0 = (u.floor() as isize).rem_euclid(nj as isize) as usize;
+    let j1 = (j0 + 1) % nj;
+    let ring = |j: usize| (0..ni).position(|i| rho[i * nj + j] > r).unwrap_or(ni);
+    let (a, b) = (ring(j0), ring(j1));
+    let lo = a.min(b).saturating_sub(1);
+    let hi = (a.max(b) + 1).min(ni);
+    let mut best = (f32::INFINITY, 0.0f32);
+    let mut test = |pts: [Vec3; 3], ws: [f32; 3]| {
+        if let Some((l, d)) = barycentric(q, pts[0], pts[1], pts[2]) {
+            if l.iter().all(|&x| x >= -1e-3) && d.abs() <= slack && d.abs() < best.0 {
+                let w = if ws.iter().any(|&w| w <= 0.0) {
+                    0.0
+                } else {
+                    l[0] * ws[0] + l[1] * ws[1] + l[2] * ws[2]
+                };
+                best = (d.abs(), w.max(0.0));
+            }
+        }
+    };
+    let at = |i: usize, j: usize| i * nj + j;
+    if lo == 0 {
+        test(
+            [g.center, g.points[at(0, j0)], g.points[at(0, j1)]],
+            [1.0, gw[at(0, j0)], gw[at(0, j1)]],
+        );
+    }
+    for i in lo..hi.min(ni - 1) {
+        let (p00, p10, p11, p01) = (at(i, j0), at(i + 1, j0), at(i + 1, j1), at(i, j1));
+        test(
+            [g.points[p00], g.points[p10], g.points[p11]],
+            [gw[p00], gw[p10], gw[p11]],
+        );
+        test(
+            [g.points[p00], g.points[p11], g.points[p01]],
+            [gw[p00], gw[p11], gw[p01]],
+        );
+    }
+    best.1
+}
+
+/// Anisotropic-kernel weights (§3.3.2) of point `i`'s neighbours within `grid.radius`,
+/// left in `k.nbrs` and `k.weights`.
+pub fn kernel_weights(
+    f: &Field,
+    surface: &Surface,
+    i: usize,
+    grid: &GridParams,
+    s_min: f32,
+    k: &mut KernelScratch,
+) {
+    grid::unfold_into(
+        surface,
+        f.positions[i],
+        f.normals[i],
+        grid,
+        &mut k.mls,
+        &mut k.grid,
+    );
+    k.cut = grid_weights(&k.grid, s_min, &mut k.gw);
+    let g = &k.grid;
+    let t2 = g.normal.cross(g.tangent);
+    k.rho.clear();
+    k.rho.extend(g.points.iter().map(|p| {
+        let v = *p - g.center;
+        v.dot(g.tangent).hypot(v.dot(t2))
+    }));
+    f.tree.within_into(f.positions[i], grid.radius, &mut k.nbrs);
+    k.nbrs.sort_unstable();
+    let slack = TRIANGLE_SLACK * f.delta;
+    k.weights.clear();
+    for &j in &k.nbrs {
+        // w₀₀ = 1: the point itself always counts.
+        let w = if j as usize == i {
+            1.0
+        } else {
+            locate_weight(g, &k.gw, &k.rho, f.positions[j as usize], slack)
+        };
+        k.weights.push(w);
+    }
+}
+
+/// Isotropic Gaussian weights (σ = R/3) of point `i`'s neighbours within `radius`.
+fn gaussian_weights(f: &Field, i: usize, radius: f32, k: &mut KernelScratch) {
+    let p = f.positions[i];
+    k.cut = false;
+    f.tree.within_into(p, radius, &mut k.nbrs);
+    k.nbrs.sort_unstable();
+    let c = -4.5 / (radius * radius);
+    k.weights.clear();
+    k.weights.extend(
+        k.nbrs
+            .iter()
+            .map(|&j| exp_neg(c * p.distance_squared(f.positions[j as usize]))),
+    );
+}
+
+/// Local barrier plane (§3.3.1.1): through the centroid of the sharp neighbours, containing
+/// their best-fit line and their mean normal; neighbours on the far side get zero weight.
+fn local_plane_weights(f: &Field, i: usize, radius: f32, s_min: f32, k: &mut KernelScratch) {
+    gaussian_weights(f, i, radius, k);
+    let sharp = || {
+        k.nbrs
+            .iter()
+            .map(|&j| j as usize)
+            .filter(|&j| f.sharpness[j] > s_min)
+    };
+    let count = sharp().count();
+    if count < 3 {
+        return;
+    }
+    let c = sharp().map(|j| f.positions[j]).sum::<Vec3>() / count as f32;
+    let ne = sharp().map(|j| f.normals[j]).sum::<Vec3>();
+    let mut cov = Mat3::ZERO;
+    for j in sharp() {
+        let d = f.positions[j] - c;
+        cov += Mat3::from_cols(d * d.x, d * d.y, d * d.z);
+    }
+    let (_, vecs) = crate::normals::sym_eigen(cov);
+    let m = vecs[2].cross(ne).normalize_or_zero();
+    if m == Vec3::ZERO {
+        return;
+    }
+    let side = (f.positions[i] - c).dot(m);
+    for (w, &j) in k.weights.iter_mut().zip(&k.nbrs) {
+        if (f.positions[j as usize] - c).dot(m) * side < 0.0 {
+            *w = 0.0;
+            k.cut = true;
+        }
+    }
+}
+
+/// Barrier planes of an edge graph, with a tree over their points.
+pub struct Barriers {
+    planes: Vec<Barrier>,
+    tree: KdTree,
+}
+
+impl Barriers {
+    /// The barrier planes of `graph`.
+    pub fn new(graph: &EdgeGraph) -> Self {
+        let planes = graph.barriers();
+        let pts: Vec<Vec3> = planes.iter().map(|b| b.point).collect();
+        Self {
+            tree: KdTree::new(&pts),
+            planes,
+        }
+    }
+}
+
+/// Edge-graph barrier weights (§3.3.1.2) under the AND rule or the nearest-two-edges rule.
+fn graph_weights(
+    f: &Field,
+    i: usize,
+    radius: f32,
+    b: &Barriers,
+    nearest2: bool,
+    k: &mut KernelScratch,
+) {
+    gaussian_weights(f, i, radius, k);
+    if b.planes.is_empty() {
+        return;
+    }
+    let p = f.positions[i];
+    b.tree.within_into(p, radius, &mut k.near);
+    k.near.sort_unstable();
+    let side = |q: Vec3, pl: &Barrier| (q - pl.point).dot(pl.normal);
+    if !nearest2 {
+        for (w, &j) in k.weights.iter_mut().zip(&k.nbrs) {
+            let q = f.positions[j as usize];
+            if k.near.iter().any(|&t| {
+                let pl = &b.planes[t as usize];
+                side(p, pl) * side(q, pl) < 0.0
+            }) {
+                *w = 0.0;
+                k.cut = true;
+            }
+        }
+        return;
+    }
+    k.chains.clear();
+    for &t in &k.near {
+        let pl = &b.planes[t as usize];
+        let d = pl.point.distance_squared(p);
+        match k.chains.iter_mut().find(|c| c.0 == pl.chain) {
+            Some(c) if d < c.2 => *c = (pl.chain, t, d),
+            Some(_) => {}
+            None => k.chains.push((pl.chain, t, d)),
+        }
+    }
+    k.chains
+        .sort_unstable_by(|a, b| a.2.total_cmp(&b.2).then(a.0.cmp(&b.0)));
+    k.chains.truncate(2);
+    for &(chain, ti, _) in &k.chains {
+        let si = side(p, &b.planes[ti as usize]);
+        for (w, &j) in k.weights.iter_mut().zip(&k.nbrs) {
+            let q = f.positions[j as usize];
+            let nearest = k
+                .near
+                .iter()
+                .map(|&t| &b.planes[t as usize])
+                .filter(|pl| pl.chain == chain)
+                .min_by(|a, b| {
+                    a.point
+                        .distance_squared(q)
+                        .total_cmp(&b.point.distance_squared(q))
+                });
+            if let Some(pl) = nearest {
+                if side(q, pl) * si < 0.0 {
+                    *w = 0.0;
+                    k.cut = true;
+                }
+            }
+        }
+    }
+}
+
+/// Neighbour weights of point `i` under `params` (radius in δ of `f`), left in `k`.
+pub fn weights(
+    f: &Field,
+    surface: &Surface,
+    i: usize,
+    params: &Params,
+    barriers: Option<&Barriers>,
+    k: &mut KernelScratch,
+) {
+    let radius = params.radius * f.delta;
+    match (params.method, barriers) {
+        (Method::Kernel, _) => {
+            kernel_weights(f, surface, i, &GridParams::new(radius), params.s_min, k)
+        }
+        (Method::LocalPlanes, _) => local_plane_weights(f, i, radius, params.s_min, k),
+        (Method::GraphAnd, Some(b)) => graph_weights(f, i, radius, b, false, k),
+        (Method::GraphNearest2, Some(b)) => graph_weights(f, i, radius, b, true, k),
+        (_, None) => gaussian_weights(f, i, radius, k),
+    }
+}
+
+/// The weighted average of the neighbours' points and normals; the point moves along the
+/// average normal onto the average point's tangent plane.
+fn displace(f: &Field, i: usize, k: &KernelScratch) -> (Vec3, Vec3) {
+    let (mut sw, mut sp, mut sn) = (0.0f32, Vec3::ZERO, Vec3::ZERO);
+    for (&j, &w) in k.nbrs.iter().zip(&k.weights) {
+        sw += w;
+        sp += w * f.positions[j as usize];
+        sn += w * f.normals[j as usize];
+    }
+    let (p, n) = (f.positions[i], f.normals[i]);
+    if sw <= 0.0 {
+        return (p, n);
+    }
+    let nb = sn.normalize_or(n);
+    (p + nb * (sp / sw - p).dot(nb), nb)
+}
+
+/// Result of smoothing: the input points moved, and the points placed on edges.
+#[derive(Debug, Clone, Default)]
+pub struct Smoothed {
+    /// Smoothed positions, in input order.
+    pub positions: Vec<Vec3>,
+    /// Their normals.
+    pub normals: Vec<Vec3>,
+    /// Points placed on sharp edges.
+    pub edge_positions: Vec<Vec3>,
+    /// Their normals (those of the face each came from).
+    pub edge_normals: Vec<Vec3>,
+    /// Sharpness at each edge point.
+    pub edge_sharpness: Vec<f32>,
+}
+
+/// One smoothing pass over every point; `None` when cancelled.
+pub fn smooth_pass(
+    f: &Field,
+    params: &Params,
+    barriers: Option<&Barriers>,
+    progress: &Progress,
+    step: &str,
+) -> Vec<(Vec3, Vec3, bool)> {
+    let surface = f.surface();
+    progress.map_indexed(f.positions.len(), step, |i| {
+        thread_local!(static K: std::cell::RefCell<KernelScratch> = std::cell::RefCell::new(KernelScratch::new()));
+        K.with(|k| {
+            let mut k = k.borrow_mut();
+            weights(f, &surface, i, params, barriers, &mut k);
+            let (p, n) = displace(f, i, &k);
+            // A point that lost a neighbour to a barrier knows its side of the edge.
+            (p, n, k.cut)
+        })
+    })
+}
+
+/// Smooths an oriented cloud with sharpness; radii in δ (`delta` in input units).
+pub fn smooth(
+    positions: &[Vec3],
+    normals: &[Vec3],
+    sharpness: &[f32],
+    delta: f32,
+    params: &Params,
+    graph: Option<&EdgeGraph>,
+    progress: &Progress,
+) -> Smoothed {
+    let barriers = graph.map(Barriers::new);
+    let mut pos = positions.to_vec();
+    let mut nrm = normals.to_vec();
+    let mut sided = vec![false; pos.len()];
+    for it in 0..params.iterations.max(1) {
+        let tree = KdTree::new(&pos);
+        let f = Field {
+            positions: &pos,
+            normals: &nrm,
+            sharpness,
+            tree: &tree,
+            delta,
+        };
+        let step = format!("smooth {}/{}", it + 1, params.iterations.max(1));
+        let out = smooth_pass(&f, params, barriers.as_ref(), progress, &step);
+        if progress.is_cancelled() {
+            break;
+        }
+        pos = out.iter().map(|o| o.0).collect();
+        nrm = out.iter().map(|o| o.1).collect();
+        sided = out.iter().map(|o| o.2).collect();
+    }
+    let mut res = Smoothed::default();
+    if params.place_edges && !progress.is_cancelled() {
+        let tree = KdTree::new(&pos);
+        let f = Field {
+            positions: &pos,
+            normals: &nrm,
+            sharpness,
+            tree: &tree,
+            delta,
+        };
+        for (p, n, s) in place_on_edges(&f, &sided, params.s_min, progress) {
+            res.edge_positions.push(p);
+            res.edge_normals.push(n);
+            res.edge_sharpness.push(s);
+        }
+    }
+    res.positions = pos;
+    res.normals = nrm;
+    res
+}
+
+/// Clones the points with sharpness ≥ 0.5 whose kernel was cut by a barrier (`sided`: their
+/// normal is that of one face) and moves each in its own tangent plane up the
+/// sharpness gradient (probing the proxy surface) to a ridge; keeps clones that end on a
+/// ridge above `s_min` within 4δ of where they started.
+pub fn place_on_edges(
+    f: &Field,
+    sided: &[bool],
+    s_min: f32,
+    progress: &Progress,
+) -> Vec<(Vec3, Vec3, f32)> {
+    let surface = f.surface();
+    let cand: Vec<usize> = (0..f.positions.len())
+        .filter(|&i| f.sharpness[i] >= CLONE_MIN && sided[i])
+        .collect();
+    let h = 0.5 * f.delta;
+    let out = progress.map_indexed(cand.len(), "place edges", |c| {
+        thread_local!(static S: std::cell::RefCell<Scratch> = std::cell::RefCell::new(Scratch::default()));
+        S.with(|s| {
+            let mut s = s.borrow_mut();
+            s.invalidate();
+            let i = cand[c];
+            let (start, n) = (f.positions[i], f.normals[i]);
+            let (t1, t2) = n.any_orthonormal_pair();
+            let mut val = |q: Vec3| {
+                let pr = surface.project(q, n, &mut s);
+                if pr.ok {
+                    pr.value
+                } else {
+                    f32::NEG_INFINITY
+                }
+            };
+            let mut p = start;
+            let mut v = val(p);
+            let mut step = h;
+            for _ in 0..64 {
+                let g = t1 * (val(p + t1 * h) - val(p - t1 * h))
+                    + t2 * (val(p + t2 * h) - val(p - t2 * h));
+                if !g.is_finite() || g.length_squared() < 1e-12 {
+                    break;
+                }
+                let q = p + g.normalize() * step;
+                let vq = val(q);
+                if vq > v {
+                    p = q;
+                    v = vq;
+                } else {
+                    step *= 0.5;
+                    if step < 0.05 * f.delta {
+                        break;
+                    }
+                }
+            }
+            if v < s_min || p.distance(start) > CLONE_TRAVEL * f.delta {
+                return None;
+            }
+            Some((snap_to_crease(f, start, n, p), n, v))
+        })
+    });
+    out.into_iter().flatten().collect()
+}
+
+/// Moves `p` (on the plane through `start` with normal `n`) to the nearest point of the line
+/// where that plane meets the plane fitted to the smoothed points across the edge (normals
+/// more than 30° from `n`, within 3δ); unchanged when there is no such side or the line is
+/// more than 2δ away.
+fn snap_to_crease(f: &Field, start: Vec3, n: Vec3, p: Vec3) -> Vec3 {
+    let cos = 30f32.to_radians().cos();
+    let (mut sp, mut sn, mut k) = (Vec3::ZERO, Vec3::ZERO, 0);
+    for j in f.tree.within(p, 3.0 * f.delta) {
+        let nj = f.normals[j as usize];
+        if nj.dot(n) < cos {
+            sp += f.positions[j as usize];
+            sn += nj;
+            k += 1;
+        }
+    }
+    if k < 3 {
+        return p;
+    }
+    let (po, no) = (sp / k as f32, sn.normalize_or_zero());
+    let dir = n.cross(no);
+    if dir.length_squared() < 1e-6 {
+        return p;
+    }
+    // The point of the line nearest p: solve for x on both planes minimising |x - p|.
+    let (d1, d2) = (n.dot(start), no.dot(po));
+    let x0 = p + n * (d1 - n.dot(p));
+    let along = no.cross(dir).cross(n).normalize_or_zero();
+    let denom = no.dot(n.cross(dir).normalize_or_zero());
+    if denom.abs() < 1e-3 {
+        return p;
+    }
+    let _ = along;
+    let t = (d2 - no.dot(x0)) / denom;
+    let x = x0 + n.cross(dir).normalize_or_zero() * t;
+    if x.distance(p) <= 2.0 * f.delta {
+        x
+    } else {
+        p
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sampling::{add_normal_noise, sample_uniform};
+    use crate::shapes;
+    use crate::spatial::delta;
+    use crate::synth;
+
+    fn rms_plane(ps: &[Vec3]) -> f32 {
+        (ps.iter().map(|p| p.z * p.z).sum::<f32>() / ps.len() as f32).sqrt()
+    }
+
+    #[test]
+    fn grid_weights_stop_at_a_sharpness_ridge() {
+        let mut g = RadialGrid {
+            rings: 10,
+            spokes: 2,
+            normal: Vec3::Z,
+            tangent: Vec3::X,
+            ..Default::default()
+        };
+        for i in 0..10 {
+            for (j, dir) in [Vec3::X, -Vec3::X].into_iter().enumerate() {
+                g.points.push(dir * (i as f32 + 0.5));
+                // Spoke 0 crosses a ridge peaking at ring 5; spoke 1 stays smooth.
+                g.values.push(if j == 0 {
+                    (1.0 - (i as f32 - 5.0).abs() / 3.0).max(0.0)
+                } else {
+                    0.0
+                });
+            }
+        }
+        let mut w = Vec::new();
+        grid_weights(&g, S_MIN, &mut w);
+        for i in 0..10 {
+            let (a, b) = (w[i * 2], w[i * 2 + 1]);
+            if i >= 5 {
+                assert_eq!(a, 0.0, "ring {i} is beyond the barrier");
+            } else {
+                assert!(a > 0.0);
+            }
+            assert!(b > 0.0, "the smooth spoke keeps weight at ring {i}");
+        }
+        // σ = ⅓ of the distance to the barrier point (ring 4, d = 4.5) on spoke 0.
+        let want = (-(1.5f32 * 1.5) / (2.0 * 1.5 * 1.5)).exp();
+        assert!((w[2] - want).abs() < 1e-3, "{} vs {want}", w[2]);
+    }
+
+    #[test]
+    fn a_noisy_plane_gets_flatter_and_stays_a_plane() {
+        let n = 80;
+        let mut pts: Vec<Vec3> = (0..n * n)
+            .map(|i| Vec3::new((i % n) as f32 * 0.1, (i / n) as f32 * 0.1, 0.0))
+            .collect();
+        let mut rng = crate::seed::run_rng(3);
+        use rand_distr::{Distribution, Normal};
+        let noise = Normal::new(0.0f32, 0.015).unwrap();
+        for p in &mut pts {
+            p.z = noise.sample(&mut rng);
+        }
+        let nrm = vec![Vec3::Z; pts.len()];
+        let s = vec![0.0; pts.len()];
+        let out = smooth(
+            &pts,
+            &nrm,
+            &s,
+            0.1,
+            &Params::default(),
+            None,
+            &Progress::hidden(),
+        );
+        let inner = |ps: &[Vec3]| -> Vec<Vec3> {
+            ps.iter()
+                .copied()
+                .filter(|p| p.x > 1.5 && p.x < 6.5 && p.y > 1.5 && p.y < 6.5)
+                .collect()
+        };
+        let (before, after) = (rms_plane(&inner(&pts)), rms_plane(&inner(&out.positions)));
+        assert!(after < 0.3 * before, "rms {before} -> {after}");
+        assert!(out.edge_positions.is_empty());
+        assert!(out.normals.iter().all(|n| n.dot(Vec3::Z) > 0.99));
+    }
+
+    /// Mean and max distance to the exact cube surface of half-side 0.5.
+    fn cube_error(ps: &[Vec3]) -> (f32, f32) {
+        let d: Vec<f32> = ps
+            .iter()
+            .map(|p| {
+                let q = p.abs() - Vec3::splat(0.5);
+                if q.max_element() > 0.0 {
+                    q.max(Vec3::ZERO).length()
+                } else {
+                    -q.max_element()
+                }
+            })
+            .collect();
+        (
+            d.iter().sum::<f32>() / d.len() as f32,
+            d.iter().copied().fold(0.0, f32::max),
+        )
+    }
+
+    #[test]
+    fn on_a_noisy_cube_the_kernel_keeps_edges_that_isotropic_smoothing_rounds() {
+        let mesh = shapes::cube(0.5);
+        let mut c = sample_uniform(&mesh, 30_000, 7);
+        let tree = KdTree::new(&c.positions);
+        let d = delta(&c.positions, &tree);
+        let feats = synth::mesh_features(&mesh, synth::DIHEDRAL_DEGREES);
+        let gt = synth::ground_truth_segments(&c.positions, &feats, d);
+        add_normal_noise(&mut c, 1.5 * d, 8);
+        let nrm = c.normals.clone().unwrap();
+        let d = delta(&c.positions, &KdTree::new(&c.positions));
+        let run = |method, place_edges| {
+            let p = Params {
+                method,
+                place_edges,
+                ..Default::default()
+            };
+            smooth(&c.positions, &nrm, &gt, d, &p, None, &Progress::hidden())
+        };
+        // Error of the points within 4δ of an edge.
+        let near: Vec<usize> = (0..gt.len()).filter(|&i| gt[i] > 0.0).collect();
+        let err = |ps: &[Vec3]| cube_error(&near.iter().map(|&i| ps[i]).collect::<Vec<_>>()).0;
+        let m0 = err(&c.positions);
+        let iso = run(Method::GraphAnd, false); // no graph: isotropic Gaussian
+        let ours = run(Method::Kernel, true);
+        let (mi, mk) = (err(&iso.positions), err(&ours.positions));
+        eprintln!("near-edge error: noisy {m0}, isotropic {mi}, kernel {mk}");
+        for (lo, hi) in [(0.75, 1.01), (0.5, 0.75), (0.0, 0.5)] {
+            let sel: Vec<usize> = (0..gt.len())
+                .filter(|&i| gt[i] > lo && gt[i] <= hi)
+                .collect();
+            let e = |ps: &[Vec3]| cube_error(&sel.iter().map(|&i| ps[i]).collect::<Vec<_>>());
+            eprintln!(
+                "gt ({lo},{hi}] n={} noisy {:?} iso {:?} kernel {:?}",
+                sel.len(),
+                e(&c.positions),
+                e(&iso.positions),
+                e(&ours.positions)
+            );
+        }
+        eprintln!(
+            "clones {} err {:?}",
+            ours.edge_positions.len(),
+            cube_error(&ours.edge_positions)
+        );
+        assert!(mk < 0.8 * m0, "noise {m0} -> kernel {mk}");
+        assert!(mk < 0.8 * mi, "kernel {mk} vs isotropic {mi}");
+        assert!(!ours.edge_positions.is_empty());
+        // Clones land near the true edges and near the surface.
+        let within2 = ours
+            .edge_positions
+            .iter()
+            .filter(|p| feats.iter().any(|f| f.distance(**p) < 2.0 * d))
+            .count();
+        let surf = cube_error(&ours.edge_positions).0 / d;
+        assert!(
+            within2 as f32 > 0.8 * ours.edge_positions.len() as f32,
+            "{within2} of {} clones within 2δ of an edge",
+            ours.edge_positions.len()
+        );
+        assert!(surf < 0.75, "clones' mean surface error {surf}δ");
+    }
+}
