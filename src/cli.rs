@@ -383,25 +383,6 @@ fn write_sampled(
     Ok(())
 }
 
-/// Computes normals and sharpness with `model` when the cloud has no `sharpness`.
-fn with_sharpness(
-    cloud: &mut crate::cloud::PointCloud,
-    model: &str,
-    progress: &Progress,
-) -> Result<(), CliError> {
-    if cloud.attribute("sharpness").is_none() {
-        pipeline::run(
-            cloud,
-            &[pipeline::Stage::Sharpness {
-                model: model.to_string(),
-                radius: crate::sharpness::DEFAULT_RADIUS,
-            }],
-            progress,
-        )?;
-    }
-    Ok(())
-}
-
 /// Writes `cloud` to `output` (binary PLY unless `ascii`).
 fn write_plain(
     output: &std::path::Path,
@@ -601,14 +582,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         } => {
             let mut cloud = io::read_cloud(&input, &read.read_options())?;
             pipeline::compute_normals(&mut cloud, k, &progress)?;
-            io::write_cloud(
-                &output,
-                &cloud,
-                &WriteOptions {
-                    ascii,
-                    ..Default::default()
-                },
-            )?;
+            write_plain(&output, &cloud, ascii)?;
         }
         Command::Synth {
             shape,
@@ -694,14 +668,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
                 &[pipeline::Stage::Sharpness { model, radius }],
                 &progress,
             )?;
-            io::write_cloud(
-                &output,
-                &cloud,
-                &WriteOptions {
-                    ascii,
-                    ..Default::default()
-                },
-            )?;
+            write_plain(&output, &cloud, ascii)?;
         }
         Command::Smooth {
             input,
@@ -719,7 +686,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
                 return Err(CliError::Usage(format!("--s-min {s_min}: use 0 to 1")));
             }
             let mut cloud = io::read_cloud(&input, &read.read_options())?;
-            with_sharpness(&mut cloud, &model, &progress)?;
+            pipeline::ensure_sharpness(&mut cloud, &model, "smooth", &progress)?;
             let p = crate::smooth::Params {
                 radius,
                 s_min,
@@ -744,7 +711,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
                 return Err(CliError::Usage(format!("--radius {radius}: use (0, 50] δ")));
             }
             let mut cloud = io::read_cloud(&input, &read.read_options())?;
-            with_sharpness(&mut cloud, &model, &progress)?;
+            pipeline::ensure_sharpness(&mut cloud, &model, "segment", &progress)?;
             let p = crate::segment::SegmentParams {
                 radius,
                 min_patch,
@@ -782,7 +749,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
                 )));
             }
             let mut cloud = io::read_cloud(&input, &read.read_options())?;
-            with_sharpness(&mut cloud, &model, &progress)?;
+            pipeline::ensure_sharpness(&mut cloud, &model, "edges", &progress)?;
             let p = crate::edges::EdgeParams {
                 step,
                 threshold,

@@ -4,13 +4,13 @@
 
 use std::collections::{HashMap, HashSet};
 
-use glam::{Mat3, Vec3};
+use glam::Vec3;
 use rayon::prelude::*;
 
 use crate::grid::{self, GridParams, RadialGrid};
 use crate::kernel::exp_neg;
 use crate::mls::Scratch;
-use crate::normals::sym_eigen;
+use crate::normals::{covariance, sym_eigen};
 use crate::progress::Progress;
 use crate::smooth::Field;
 
@@ -247,9 +247,7 @@ impl EdgeGraph {
 
 /// Distance from `p` to segment `ab`.
 fn segment_distance(p: Vec3, a: Vec3, b: Vec3) -> f32 {
-    let ab = b - a;
-    let t = ((p - a).dot(ab) / ab.length_squared().max(1e-30)).clamp(0.0, 1.0);
-    p.distance(a + ab * t)
+    crate::synth::Feature::Segment(a, b).distance(p)
 }
 
 /// Corner positions: sharp points whose sharp neighbours do not fit a line, clustered.
@@ -271,12 +269,7 @@ fn corners(f: &Field, p: &EdgeParams) -> Vec<Vec3> {
             if nb.len() < 6 {
                 return None;
             }
-            let c = nb.iter().sum::<Vec3>() / nb.len() as f32;
-            let mut cov = Mat3::ZERO;
-            for q in &nb {
-                let d = *q - c;
-                cov += Mat3::from_cols(d * d.x, d * d.y, d * d.z);
-            }
+            let (_, cov, _) = covariance(nb.iter().copied());
             let (vals, _) = sym_eigen(cov);
             let ratio = vals[1] / vals[2].max(1e-30);
             (ratio > p.corner_ratio).then_some((i, ratio))

@@ -64,21 +64,30 @@ pub fn sym_eigen(m: Mat3) -> ([f32; 3], [Vec3; 3]) {
     (vals, vecs)
 }
 
+/// Centroid, unnormalised covariance and count of `pts`.
+pub fn covariance(pts: impl Iterator<Item = Vec3> + Clone) -> (Vec3, Mat3, usize) {
+    let (mut c, mut n) = (Vec3::ZERO, 0usize);
+    for p in pts.clone() {
+        c += p;
+        n += 1;
+    }
+    if n == 0 {
+        return (Vec3::ZERO, Mat3::ZERO, 0);
+    }
+    c /= n as f32;
+    let mut cov = Mat3::ZERO;
+    for p in pts {
+        let d = p - c;
+        cov += Mat3::from_cols(d * d.x, d * d.y, d * d.z);
+    }
+    (c, cov, n)
+}
+
 /// Unoriented PCA normal of the points `nbrs` (the smallest principal axis).
 pub fn pca_normal(positions: &[Vec3], nbrs: impl Iterator<Item = u32> + Clone) -> Vec3 {
-    let (mut c, mut n) = (Vec3::ZERO, 0f32);
-    for i in nbrs.clone() {
-        c += positions[i as usize];
-        n += 1.0;
-    }
-    if n < 3.0 {
+    let (_, cov, n) = covariance(nbrs.map(|i| positions[i as usize]));
+    if n < 3 {
         return Vec3::Z;
-    }
-    c /= n;
-    let mut cov = Mat3::ZERO;
-    for i in nbrs {
-        let d = positions[i as usize] - c;
-        cov += Mat3::from_cols(d * d.x, d * d.y, d * d.z);
     }
     let (_, vecs) = sym_eigen(cov);
     if vecs[0] == Vec3::ZERO {

@@ -298,10 +298,11 @@ pub fn sharpness(
     Ok(())
 }
 
-/// Adds normals and the default sharpness field where the cloud lacks them; returns the
-/// sharpness column.
-fn ensure_sharpness(
+/// Adds normals, and the sharpness field of `model`, where the cloud lacks them; returns
+/// the sharpness column.
+pub fn ensure_sharpness(
     cloud: &mut PointCloud,
+    model: &str,
     stage: &'static str,
     progress: &Progress,
 ) -> Result<Vec<f32>, PipelineError> {
@@ -315,24 +316,37 @@ fn ensure_sharpness(
     if cloud.normals.is_none() {
         compute_normals(cloud, normals::DEFAULT_K, progress)?;
     }
-    let have = cloud
-        .attribute("sharpness")
-        .map(|a| (0..a.len()).map(|i| a.get_f32(i).clamp(0.0, 1.0)).collect());
-    match have {
-        Some(s) => Ok(s),
-        None => {
-            sharpness(
-                cloud,
-                crate::sharpness::DEFAULT_MODEL,
-                crate::sharpness::DEFAULT_RADIUS,
-                progress,
-            )?;
-            Ok(cloud
-                .attribute_f32("sharpness")
-                .map(<[f32]>::to_vec)
-                .unwrap_or_default())
-        }
+    if cloud.attribute("sharpness").is_none() {
+        sharpness(cloud, model, crate::sharpness::DEFAULT_RADIUS, progress)?;
     }
+    Ok(cloud
+        .attribute("sharpness")
+        .map(|a| (0..a.len()).map(|i| a.get_f32(i).clamp(0.0, 1.0)).collect())
+        .unwrap_or_default())
+}
+
+/// Runs `f` on the cloud's [`Field`] (positions, normals, `sharpness`, tree, δ), computing
+/// normals and sharpness first where missing; fails with `Cancelled` if the run was.
+fn with_field<T>(
+    cloud: &mut PointCloud,
+    stage: &'static str,
+    progress: &Progress,
+    f: impl FnOnce(&Field) -> T,
+) -> Result<(T, Vec<f32>), PipelineError> {
+    let s = ensure_sharpness(cloud, crate::sharpness::DEFAULT_MODEL, stage, progress)?;
+    let tree = KdTree::new(&cloud.positions);
+    let field = Field {
+        positions: &cloud.positions,
+        normals: cloud.normals.as_deref().unwrap_or_default(),
+        sharpness: &s,
+        tree: &tree,
+        delta: delta(&cloud.positions, &tree),
+    };
+    let out = f(&field);
+    if progress.is_cancelled() {
+        return Err(PipelineError::Cancelled);
+    }
+    Ok((out, s))
 }
 
 /// Smooths the cloud (§3.3) and appends the points placed on edges with `edge` = 1.
@@ -353,26 +367,21 @@ pub fn smooth_cloud(
             message: format!("iterations = {}; use 1 to 20", p.iterations),
         });
     }
-    let mut s = ensure_sharpness(cloud, "smooth", progress)?;
-    let tree = KdTree::new(&cloud.positions);
-    let d = delta(&cloud.positions, &tree);
-    let nrm = cloud.normals.clone().unwrap_or_default();
-    let graph = if p.method.needs_graph() {
-        let f = Field {
-            positions: &cloud.positions,
-            normals: &nrm,
-            sharpness: &s,
-            tree: &tree,
-            delta: d,
-        };
-        Some(edges::extract(&f, &EdgeParams::default(), progress))
-    } else {
-        None
-    };
-    let out = smooth::smooth(&cloud.positions, &nrm, &s, d, p, graph.as_ref(), progress);
-    if progress.is_cancelled() {
-        return Err(PipelineError::Cancelled);
-    }
+    let (out, mut s) = with_field(cloud, "smooth", progress, |f| {
+        let graph = p
+            .method
+            .needs_graph()
+            .then(|| edges::extract(f, &EdgeParams::default(), progress));
+        smooth::smooth(
+            f.positions,
+            f.normals,
+            f.sharpness,
+            f.delta,
+            p,
+            graph.as_ref(),
+            progress,
+        )
+    })?;
     let n0 = cloud.len();
     let mut edge: Vec<u32> = match cloud.attribute("edge") {
         Some(a) => (0..n0).map(|i| a.get_f32(i) as u32).collect(),
@@ -395,21 +404,9 @@ pub fn segment_cloud(
     p: &segment::SegmentParams,
     progress: &Progress,
 ) -> Result<(), PipelineError> {
-    let s = ensure_sharpness(cloud, "segment", progress)?;
-    let tree = KdTree::new(&cloud.positions);
-    let d = delta(&cloud.positions, &tree);
-    let nrm = cloud.normals.clone().unwrap_or_default();
-    let f = Field {
-        positions: &cloud.positions,
-        normals: &nrm,
-        sharpness: &s,
-        tree: &tree,
-        delta: d,
-    };
-    let patch = segment::segment(&f, p, progress);
-    if progress.is_cancelled() {
-        return Err(PipelineError::Cancelled);
-    }
+    let (patch, _) = with_field(cloud, "segment", progress, |f| {
+        segment::segment(f, p, progress)
+    })?;
     let _ = cloud.set_attribute("patch", crate::cloud::AttrData::U32(patch));
     Ok(())
 }
@@ -420,20 +417,5 @@ pub fn edge_graph(
     p: &EdgeParams,
     progress: &Progress,
 ) -> Result<EdgeGraph, PipelineError> {
-    let s = ensure_sharpness(cloud, "edges", progress)?;
-    let tree = KdTree::new(&cloud.positions);
-    let d = delta(&cloud.positions, &tree);
-    let nrm = cloud.normals.clone().unwrap_or_default();
-    let f = Field {
-        positions: &cloud.positions,
-        normals: &nrm,
-        sharpness: &s,
-        tree: &tree,
-        delta: d,
-    };
-    let g = edges::extract(&f, p, progress);
-    if progress.is_cancelled() {
-        return Err(PipelineError::Cancelled);
-    }
-    Ok(g)
+    Ok(with_field(cloud, "edges", progress, |f| edges::extract(f, p, progress))?.0)
 }

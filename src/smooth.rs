@@ -2,7 +2,7 @@
 //! (Algorithm 3) shaped by the sharpness field, the barrier-plane variants of §3.3.1, and
 //! edge placement (clones of near-edge points climbing the sharpness field to its ridge).
 
-use glam::{Mat3, Vec3};
+use glam::Vec3;
 use serde::{Deserialize, Serialize};
 
 use crate::edges::{Barrier, EdgeGraph};
@@ -326,13 +326,8 @@ fn local_plane_weights(f: &Field, i: usize, radius: f32, s_min: f32, k: &mut Ker
     if count < 3 {
         return;
     }
-    let c = sharp().map(|j| f.positions[j]).sum::<Vec3>() / count as f32;
+    let (c, cov, _) = crate::normals::covariance(sharp().map(|j| f.positions[j]));
     let ne = sharp().map(|j| f.normals[j]).sum::<Vec3>();
-    let mut cov = Mat3::ZERO;
-    for j in sharp() {
-        let d = f.positions[j] - c;
-        cov += Mat3::from_cols(d * d.x, d * d.y, d * d.z);
-    }
     let (_, vecs) = crate::normals::sym_eigen(cov);
     let m = vecs[2].cross(ne).normalize_or_zero();
     if m == Vec3::ZERO {
@@ -643,17 +638,15 @@ fn snap_to_crease(f: &Field, start: Vec3, n: Vec3, p: Vec3) -> Vec3 {
     if dir.length_squared() < 1e-6 {
         return p;
     }
-    // The point of the line nearest p: solve for x on both planes minimising |x - p|.
-    let (d1, d2) = (n.dot(start), no.dot(po));
-    let x0 = p + n * (d1 - n.dot(p));
-    let along = no.cross(dir).cross(n).normalize_or_zero();
-    let denom = no.dot(n.cross(dir).normalize_or_zero());
+    // The line's point nearest p: project p onto the first plane, then move across the
+    // line direction within that plane until the second plane is met.
+    let x0 = p + n * (n.dot(start) - n.dot(p));
+    let u = n.cross(dir).normalize_or_zero();
+    let denom = no.dot(u);
     if denom.abs() < 1e-3 {
         return p;
     }
-    let _ = along;
-    let t = (d2 - no.dot(x0)) / denom;
-    let x = x0 + n.cross(dir).normalize_or_zero() * t;
+    let x = x0 + u * ((no.dot(po) - no.dot(x0)) / denom);
     if x.distance(p) <= 2.0 * f.delta {
         x
     } else {
