@@ -494,6 +494,16 @@ pub fn smooth_pass(
         K.with(|k| {
             let mut k = k.borrow_mut();
             weights(f, &surface, i, params, barriers, &mut k);
+            let others = k
+                .nbrs
+                .iter()
+                .zip(&k.weights)
+                .any(|(&j, &w)| j as usize != i && w > 0.0);
+            if !others {
+                // Nothing but the point itself kept weight (a sharpness pit, or a point far
+                // off the surface): fall back to the isotropic Gaussian so it still moves.
+                gaussian_weights(f, i, params.radius * f.delta, &mut k);
+            }
             let (p, n) = displace(f, i, &k);
             // A point that lost a neighbour to a barrier knows its side of the edge.
             (p, n, k.cut)
