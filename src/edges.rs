@@ -777,4 +777,40 @@ mod tests {
             chains.len()
         );
     }
+
+    /// Regression: a start point farther than r_v from its own projection (heavy noise) was
+    /// never marked visited and was picked again forever, stacking vertices.
+    #[test]
+    fn regression_start_far_from_its_projection_is_not_picked_again() {
+        let mesh = shapes::cube(1.0);
+        let mut c = sample_uniform(&mesh, 8_000, 9);
+        let tree = KdTree::new(&c.positions);
+        let d = delta(&c.positions, &tree);
+        let feats = synth::mesh_features(&mesh, synth::DIHEDRAL_DEGREES);
+        let gt = synth::ground_truth_segments(&c.positions, &feats, d);
+        crate::sampling::add_normal_noise(&mut c, 4.0 * d, 10);
+        let tree = KdTree::new(&c.positions);
+        let nrm = c.normals.clone().unwrap();
+        let f = Field {
+            positions: &c.positions,
+            normals: &nrm,
+            sharpness: &gt,
+            tree: &tree,
+            delta: d,
+        };
+        let p = EdgeParams::default();
+        let g = extract(&f, &p, &Progress::hidden());
+        let sharp = gt.iter().filter(|&&s| s > p.threshold).count();
+        assert!(
+            g.points.len() <= sharp,
+            "{} vertices for {sharp} sharp points",
+            g.points.len()
+        );
+        // No two vertices stacked on one another.
+        for (a, pa) in g.points.iter().enumerate() {
+            for pb in &g.points[a + 1..] {
+                assert!(pa.distance(*pb) > 1e-6, "stacked vertices at {pa}");
+            }
+        }
+    }
 }
