@@ -80,6 +80,17 @@ fn sse(pred: &[f32], gt: &[f32]) -> f64 {
         .sum()
 }
 
+/// Share of the squared error that falls on points with zero ground truth (false positives).
+fn fp_share(pred: &[f32], gt: &[f32]) -> f64 {
+    let fp: f64 = pred
+        .iter()
+        .zip(gt)
+        .filter(|(_, g)| **g == 0.0)
+        .map(|(p, _)| (*p as f64).powi(2))
+        .sum();
+    fp / sse(pred, gt).max(1e-12)
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     let name = args
@@ -133,9 +144,9 @@ fn main() {
 
     println!("### CAD meshes, 20,000 area-uniform points, ground truth from dihedral angles > 30°, radius {radius}δ\n");
     println!(
-        "| mesh | noise (δ) | all-zero SSE | {name} SSE | ratio | MSE | PCA baseline SSE | ratio |"
+        "| mesh | noise (δ) | all-zero SSE | {name} SSE | ratio | MSE | share on s=0 | PCA baseline SSE | ratio |"
     );
-    println!("|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|");
     let cases: [(&str, &[f32]); 4] = [
         ("cad_fandisk.obj", &[0.0, 1.5, 3.0]),
         ("cad_angle-block.stl", &[0.0, 1.5]),
@@ -146,7 +157,7 @@ fn main() {
         let mesh: TriMesh = match crease::io::read_mesh(&meshes.join(file)) {
             Ok(m) => m,
             Err(e) => {
-                println!("| {file} | | {e} | | | | | |");
+                println!("| {file} | | {e} | | | | | | |");
                 continue;
             }
         };
@@ -159,9 +170,10 @@ fn main() {
             let m = sse(&p, &c.gt);
             let b = sse(&pca_baseline(&c, radius), &c.gt);
             println!(
-                "| {file} | {noise} | {z:.1} | {m:.1} | {:.3} | {:.5} | {b:.1} | {:.3} |",
+                "| {file} | {noise} | {z:.1} | {m:.1} | {:.3} | {:.5} | {:.2} | {b:.1} | {:.3} |",
                 m / z,
                 m / c.gt.len() as f64,
+                fp_share(&p, &c.gt),
                 b / z
             );
         }

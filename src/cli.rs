@@ -182,6 +182,9 @@ pub enum Command {
         /// Smoothing passes.
         #[arg(long, default_value_t = 1)]
         iterations: usize,
+        /// Surface fitted to each point's weighted neighbours.
+        #[arg(long, value_enum, default_value_t = crate::smooth::Fit::Sphere)]
+        fit: crate::smooth::Fit,
         /// Barrier sharpness s_min.
         #[arg(long, default_value_t = crate::smooth::S_MIN)]
         s_min: f32,
@@ -677,6 +680,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
             model,
             method,
             iterations,
+            fit,
             s_min,
             no_edge_points,
             ascii,
@@ -693,6 +697,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
                 iterations,
                 method,
                 place_edges: !no_edge_points,
+                fit,
             };
             pipeline::smooth_cloud(&mut cloud, &p, &progress)?;
             write_plain(&output, &cloud, ascii)?;

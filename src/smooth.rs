@@ -2,7 +2,7 @@
 //! (Algorithm 3) shaped by the sharpness field, the barrier-plane variants of §3.3.1, and
 //! edge placement (clones of near-edge points climbing the sharpness field to its ridge).
 
-use glam::Vec3;
+use glam::{Vec2, Vec3};
 use serde::{Deserialize, Serialize};
 
 use crate::edges::{Barrier, EdgeGraph};
@@ -19,9 +19,10 @@ pub const S_MIN: f32 = 0.3;
 /// Rise above the lowest sharpness seen so far on a spoke that makes a maximum a crossing;
 /// keeps noise along a ridge from cutting spokes that run along it.
 const RISE: f32 = 0.1;
-/// Largest distance from a neighbour to its grid triangle, in δ (thesis: 2δ; 3δ keeps the
-/// noisier points of a 1.5δ-noise scan).
-const TRIANGLE_SLACK: f32 = 3.0;
+/// Refits of a point's kernel from where its last step landed (MLS-style projection).
+const RECENTER_STEPS: usize = 2;
+/// Steps shorter than this (in δ) end the refits.
+const RECENTER_MIN: f32 = 0.5;
 /// Points at least this sharp are cloned and moved onto the ridge.
 const CLONE_MIN: f32 = 0.5;
 /// Farthest a clone may travel in its tangent plane, in δ.
@@ -60,6 +61,29 @@ impl Method {
     }
 }
 
+/// What surface is fitted to a point's weighted neighbours before it is moved onto it.
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    Default,
+    PartialEq,
+    Eq,
+    Serialize,
+    Deserialize,
+    clap::ValueEnum,
+    utoipa::ToSchema,
+)]
+#[serde(rename_all = "kebab-case")]
+pub enum Fit {
+    /// The weighted mean plane (a step along the mean normal, §3.3.2).
+    Plane,
+    /// An algebraic sphere fitted to points and normals (Guennebaud & Gross 2007); no
+    /// shrinkage on curved faces.
+    #[default]
+    Sphere,
+}
+
 /// Smoothing settings; radii in δ.
 #[derive(Debug, Clone, Copy)]
 pub struct Params {
@@ -73,6 +97,8 @@ pub struct Params {
     pub method: Method,
     /// Also place clones of near-edge points on the edges.
     pub place_edges: bool,
+    /// Surface fitted to the weighted neighbours.
+    pub fit: Fit,
 }
 
 impl Default for Params {
@@ -83,6 +109,7 @@ impl Default for Params {
             iterations: 1,
             method: Method::Kernel,
             place_edges: true,
+            fit: Fit::Sphere,
         }
     }
 }
@@ -120,13 +147,16 @@ pub struct KernelScratch {
     mls: Scratch,
     grid: RadialGrid,
     gw: Vec<f32>,
-    rho: Vec<f32>,
+    uv: Vec<Vec2>,
     near: Vec<u32>,
     chains: Vec<(u32, u32, f32)>,
     /// Neighbours of the last point, within R.
     pub nbrs: Vec<u32>,
     /// True when a barrier cut the last point's kernel.
     pub cut: bool,
+    /// Where the kernel sits when not at the point: its position and normal.
+    pub at: Option<(Vec3, Vec3)>,
+
     /// Their weights, parallel to `nbrs`.
     pub weights: Vec<f32>,
 }
@@ -189,71 +219,106 @@ pub fn grid_weights(g: &RadialGrid, s_min: f32, out: &mut Vec<f32>) -> bool {
             };
         }
     }
+    if g.center_value >= s_min {
+        any_cut |= one_sided(g, out);
+    }
     any_cut
 }
 
-/// Barycentric coordinates of `q` projected onto triangle `abc`, and its distance to the plane.
-fn barycentric(q: Vec3, a: Vec3, b: Vec3, c: Vec3) -> Option<([f32; 3], f32)> {
+/// A point on a ridge sees no sharpness rise on any spoke, so nothing cuts its kernel and it
+/// would be averaged across the edge. Keep the half of the grid that faces the least sharp
+/// direction (one face of the edge) and drop the rest; true when anything was dropped.
+fn one_sided(g: &RadialGrid, out: &mut [f32]) -> bool {
+    let (ni, nj) = (g.rings, g.spokes);
+    let near = (ni / 4).max(1);
+    let mean = |j: usize| (0..near).map(|i| g.values[i * nj + j]).sum::<f32>();
+    let Some(low) = (0..nj).min_by(|a, b| mean(*a).total_cmp(&mean(*b))) else {
+        return false;
+    };
+    let mut dropped = false;
+    for j in 0..nj {
+        let turn = std::f32::consts::TAU * (j as f32 - low as f32) / nj as f32;
+        if turn.cos() <= 0.0 {
+            for i in 0..ni {
+                dropped |= out[i * nj + j] > 0.0;
+                out[i * nj + j] = 0.0;
+            }
+        }
+    }
+    dropped
+}
+
+/// Barycentric coordinates of `q` in the 2D triangle `abc`.
+fn barycentric(q: Vec2, a: Vec2, b: Vec2, c: Vec2) -> Option<[f32; 3]> {
     let (e0, e1, v) = (b - a, c - a, q - a);
-    let n = e0.cross(e1);
-    let n2 = n.length_squared();
-    if n2 <= 1e-30 {
+    let det = e0.perp_dot(e1);
+    if det.abs() <= 1e-30 {
         return None;
     }
-    let l1 = v.cross(e1).dot(n) / n2;
-    let l2 = e0.cross(v).dot(n) / n2;
-    Some(([1.0 - l1 - l2, l1, l2], v.dot(n) / n2.sqrt()))
+    let l1 = v.perp_dot(e1) / det;
+    let l2 = e0.perp_dot(v) / det;
+    Some([1.0 - l1 - l2, l1, l2])
+}
+
+/// Tangent-plane coordinates of every grid vertex (`out[0]` is the centre), so neighbours
+/// are located by where they lie along the surface, whatever their noise offset.
+fn planar_grid(g: &RadialGrid, out: &mut Vec<Vec2>) {
+    let t2 = g.normal.cross(g.tangent);
+    out.clear();
+    out.push(Vec2::ZERO);
+    out.extend(g.points.iter().map(|p| {
+        let v = *p - g.center;
+        Vec2::new(v.dot(g.tangent), v.dot(t2))
+    }));
 }
 
 /// Weight of neighbour `q` interpolated on the triangulated grid: its triangle is found from
-/// its polar coordinates (angle → spoke pair, radius → rings); zero when it lies beyond the
+/// its polar coordinates (angle → spoke pair, radius → rings) and it is interpolated in the
+/// tangent plane, so its height above the grid does not matter; zero when it lies beyond the
 /// grid or when any corner of its triangle has zero weight (beyond a barrier).
-fn locate_weight(g: &RadialGrid, gw: &[f32], rho: &[f32], q: Vec3, slack: f32) -> f32 {
+fn locate_weight(g: &RadialGrid, gw: &[f32], uv: &[Vec2], q: Vec3) -> f32 {
     let (ni, nj) = (g.rings, g.spokes);
     let t2 = g.normal.cross(g.tangent);
     let v = q - g.center;
-    let (x, y) = (v.dot(g.tangent), v.dot(t2));
-    let r = x.hypot(y);
-    let theta = y.atan2(x).rem_euclid(std::f32::consts::TAU);
+    let pq = Vec2::new(v.dot(g.tangent), v.dot(t2));
+    let r = pq.length();
+    let theta = pq.y.atan2(pq.x).rem_euclid(std::f32::consts::TAU);
     let u = theta / (std::f32::consts::TAU / nj as f32) - 0.5;
     let j0 = (u.floor() as isize).rem_euclid(nj as isize) as usize;
     let j1 = (j0 + 1) % nj;
-    let ring = |j: usize| (0..ni).position(|i| rho[i * nj + j] > r).unwrap_or(ni);
+    // uv[0] is the centre; grid vertex (i, j) is uv[1 + i·nj + j].
+    let at = |i: usize, j: usize| i * nj + j;
+    let ring = |j: usize| {
+        (0..ni)
+            .position(|i| uv[1 + at(i, j)].length() > r)
+            .unwrap_or(ni)
+    };
     let (a, b) = (ring(j0), ring(j1));
     let lo = a.min(b).saturating_sub(1);
     let hi = (a.max(b) + 1).min(ni);
-    let mut best = (f32::INFINITY, 0.0f32);
-    let mut test = |pts: [Vec3; 3], ws: [f32; 3]| {
-        if let Some((l, d)) = barycentric(q, pts[0], pts[1], pts[2]) {
-            if l.iter().all(|&x| x >= -1e-3) && d.abs() <= slack && d.abs() < best.0 {
-                let w = if ws.iter().any(|&w| w <= 0.0) {
-                    0.0
-                } else {
-                    l[0] * ws[0] + l[1] * ws[1] + l[2] * ws[2]
-                };
-                best = (d.abs(), w.max(0.0));
-            }
+    let weigh = |l: [f32; 3], ws: [f32; 3]| {
+        if ws.iter().any(|&w| w <= 0.0) {
+            0.0
+        } else {
+            (l[0] * ws[0] + l[1] * ws[1] + l[2] * ws[2]).max(0.0)
         }
     };
-    let at = |i: usize, j: usize| i * nj + j;
+    let inside = |l: &[f32; 3]| l.iter().all(|&x| x >= -1e-3);
     if lo == 0 {
-        test(
-            [g.center, g.points[at(0, j0)], g.points[at(0, j1)]],
-            [1.0, gw[at(0, j0)], gw[at(0, j1)]],
-        );
+        let (p0, p1) = (at(0, j0), at(0, j1));
+        if let Some(l) = barycentric(pq, uv[0], uv[1 + p0], uv[1 + p1]).filter(inside) {
+            return weigh(l, [1.0, gw[p0], gw[p1]]);
+        }
     }
     for i in lo..hi.min(ni - 1) {
         let (p00, p10, p11, p01) = (at(i, j0), at(i + 1, j0), at(i + 1, j1), at(i, j1));
-        test(
-            [g.points[p00], g.points[p10], g.points[p11]],
-            [gw[p00], gw[p10], gw[p11]],
-        );
-        test(
-            [g.points[p00], g.points[p11], g.points[p01]],
-            [gw[p00], gw[p11], gw[p01]],
-        );
+        for (x, y, z) in [(p00, p10, p11), (p00, p11, p01)] {
+            if let Some(l) = barycentric(pq, uv[1 + x], uv[1 + y], uv[1 + z]).filter(inside) {
+                return weigh(l, [gw[x], gw[y], gw[z]]);
+            }
+        }
     }
-    best.1
+    0.0
 }
 
 /// Anisotropic-kernel weights (§3.3.2) of point `i`'s neighbours within `grid.radius`,
@@ -268,48 +333,52 @@ pub fn kernel_weights(
 ) {
     grid::unfold_into(
         surface,
-        f.positions[i],
-        f.normals[i],
+        k.at.map_or(f.positions[i], |a| a.0),
+        k.at.map_or(f.normals[i], |a| a.1),
         grid,
         &mut k.mls,
         &mut k.grid,
     );
     k.cut = grid_weights(&k.grid, s_min, &mut k.gw);
     let g = &k.grid;
-    let t2 = g.normal.cross(g.tangent);
-    k.rho.clear();
-    k.rho.extend(g.points.iter().map(|p| {
-        let v = *p - g.center;
-        v.dot(g.tangent).hypot(v.dot(t2))
-    }));
-    f.tree.within_into(f.positions[i], grid.radius, &mut k.nbrs);
+    planar_grid(g, &mut k.uv);
+    f.tree.within_into(
+        k.at.map_or(f.positions[i], |a| a.0),
+        grid.radius,
+        &mut k.nbrs,
+    );
     k.nbrs.sort_unstable();
-    let slack = TRIANGLE_SLACK * f.delta;
     k.weights.clear();
     for &j in &k.nbrs {
         // w₀₀ = 1: the point itself always counts.
         let w = if j as usize == i {
             1.0
         } else {
-            locate_weight(g, &k.gw, &k.rho, f.positions[j as usize], slack)
+            locate_weight(g, &k.gw, &k.uv, f.positions[j as usize])
         };
         k.weights.push(w);
     }
 }
 
-/// Isotropic Gaussian weights (σ = R/3) of point `i`'s neighbours within `radius`.
+/// Isotropic Gaussian weights (σ = R/3) of point `i`'s neighbours within `radius`, by
+/// distance in the point's tangent plane.
 fn gaussian_weights(f: &Field, i: usize, radius: f32, k: &mut KernelScratch) {
-    let p = f.positions[i];
+    let (p, n) = (
+        k.at.map_or(f.positions[i], |a| a.0),
+        k.at.map_or(f.normals[i], |a| a.1),
+    );
     k.cut = false;
     f.tree.within_into(p, radius, &mut k.nbrs);
     k.nbrs.sort_unstable();
     let c = -4.5 / (radius * radius);
+    // A 3D distance would favour neighbours displaced to the point's own side by noise and
+    // keep a third of a 2δ offset; the tangent-plane distance does not see the offset.
     k.weights.clear();
-    k.weights.extend(
-        k.nbrs
-            .iter()
-            .map(|&j| exp_neg(c * p.distance_squared(f.positions[j as usize]))),
-    );
+    k.weights.extend(k.nbrs.iter().map(|&j| {
+        let q = f.positions[j as usize] - p;
+        let h = q.dot(n);
+        exp_neg(c * (q.length_squared() - h * h))
+    }));
 }
 
 /// Local barrier plane (§3.3.1.1): through the centroid of the sharp neighbours, containing
@@ -448,21 +517,58 @@ pub fn weights(
     }
 }
 
-/// The weighted average of the neighbours' points and normals; the point moves along the
-/// average normal onto the average point's tangent plane.
-fn displace(f: &Field, i: usize, k: &KernelScratch) -> (Vec3, Vec3) {
-    let (mut sw, mut sp, mut sn) = (0.0f32, Vec3::ZERO, Vec3::ZERO);
+/// Moves the point onto the surface fitted to its weighted neighbours: the plane through their
+/// mean point along their mean normal, or the algebraic sphere fitted to their points and
+/// normals (falling back to the plane when the sphere is degenerate or farther than `radius`).
+fn displace(f: &Field, i: usize, k: &KernelScratch, fit: Fit, radius: f32) -> (Vec3, Vec3) {
+    let (p, n) = (
+        k.at.map_or(f.positions[i], |a| a.0),
+        k.at.map_or(f.normals[i], |a| a.1),
+    );
+    // Moments about p keep the sphere fit well conditioned at any coordinate offset.
+    let (mut sw, mut sq, mut sn, mut sqn, mut sqq) =
+        (0.0f32, Vec3::ZERO, Vec3::ZERO, 0.0f32, 0.0f32);
     for (&j, &w) in k.nbrs.iter().zip(&k.weights) {
+        let (q, nj) = (f.positions[j as usize] - p, f.normals[j as usize]);
         sw += w;
-        sp += w * f.positions[j as usize];
-        sn += w * f.normals[j as usize];
+        sq += w * q;
+        sn += w * nj;
+        sqn += w * q.dot(nj);
+        sqq += w * q.length_squared();
     }
-    let (p, n) = (f.positions[i], f.normals[i]);
     if sw <= 0.0 {
         return (p, n);
     }
+    let (a, c) = (sq / sw, sn / sw);
     let nb = sn.normalize_or(n);
-    (p + nb * (sp / sw - p).dot(nb), nb)
+    let plane = (p + nb * a.dot(nb), nb);
+    if fit == Fit::Plane {
+        return plane;
+    }
+    let (b, d) = (sqn / sw, sqq / sw);
+    let spread = d - a.length_squared();
+    if spread <= f32::EPSILON * d.max(f32::MIN_POSITIVE) {
+        return plane;
+    }
+    // Scalar field s(x) = u0 + u·x + u4·|x|², its gradient fitted to the normals.
+    let u4 = 0.5 * (b - a.dot(c)) / spread;
+    let u = c - 2.0 * u4 * a;
+    let u0 = -u.dot(a) - u4 * d;
+    // Newton steps along the gradient from p (x = 0) onto the zero set.
+    let mut x = Vec3::ZERO;
+    for _ in 0..4 {
+        let g = u + 2.0 * u4 * x;
+        let g2 = g.length_squared();
+        if g2 <= f32::MIN_POSITIVE {
+            return plane;
+        }
+        x -= (u0 + u.dot(x) + u4 * x.length_squared()) / g2 * g;
+    }
+    let g = (u + 2.0 * u4 * x).normalize_or(nb);
+    if !x.is_finite() || x.length() > radius {
+        return plane;
+    }
+    (p + x, if g.dot(nb) < 0.0 { -g } else { g })
 }
 
 /// Result of smoothing: the input points moved, and the points placed on edges.
@@ -480,6 +586,31 @@ pub struct Smoothed {
     pub edge_sharpness: Vec<f32>,
 }
 
+/// One point's smoothed position, normal and whether its kernel was cut.
+fn moved(
+    f: &Field,
+    surface: &Surface,
+    i: usize,
+    params: &Params,
+    barriers: Option<&Barriers>,
+    k: &mut KernelScratch,
+) -> (Vec3, Vec3, bool) {
+    weights(f, surface, i, params, barriers, k);
+    let others = k
+        .nbrs
+        .iter()
+        .zip(&k.weights)
+        .any(|(&j, &w)| j as usize != i && w > 0.0);
+    if !others {
+        // Nothing but the point itself kept weight (a sharpness pit, or a point far off the
+        // surface): fall back to the isotropic Gaussian so it still moves.
+        gaussian_weights(f, i, params.radius * f.delta, k);
+    }
+    let (p, n) = displace(f, i, k, params.fit, params.radius * f.delta);
+    // A point that lost a neighbour to a barrier knows its side of the edge.
+    (p, n, k.cut)
+}
+
 /// One smoothing pass over every point; `None` when cancelled.
 pub fn smooth_pass(
     f: &Field,
@@ -493,20 +624,20 @@ pub fn smooth_pass(
         thread_local!(static K: std::cell::RefCell<KernelScratch> = std::cell::RefCell::new(KernelScratch::new()));
         K.with(|k| {
             let mut k = k.borrow_mut();
-            weights(f, &surface, i, params, barriers, &mut k);
-            let others = k
-                .nbrs
-                .iter()
-                .zip(&k.weights)
-                .any(|(&j, &w)| j as usize != i && w > 0.0);
-            if !others {
-                // Nothing but the point itself kept weight (a sharpness pit, or a point far
-                // off the surface): fall back to the isotropic Gaussian so it still moves.
-                gaussian_weights(f, i, params.radius * f.delta, &mut k);
+            k.at = None;
+            let mut out = moved(f, &surface, i, params, barriers, &mut k);
+            for _ in 0..RECENTER_STEPS {
+                if out.0.distance(k.at.map_or(f.positions[i], |a| a.0)) < RECENTER_MIN * f.delta {
+                    break;
+                }
+                // Weights centred on a point far off the surface favour neighbours on its side
+                // of it; refit from where the last step landed, as an MLS projection does.
+                k.at = Some((out.0, out.1));
+                let cut = out.2;
+                out = moved(f, &surface, i, params, barriers, &mut k);
+                out.2 |= cut;
             }
-            let (p, n) = displace(f, i, &k);
-            // A point that lost a neighbour to a barrier knows its side of the edge.
-            (p, n, k.cut)
+            out
         })
     })
 }
@@ -745,6 +876,95 @@ mod tests {
         assert!(after < 0.3 * before, "rms {before} -> {after}");
         assert!(out.edge_positions.is_empty());
         assert!(out.normals.iter().all(|n| n.dot(Vec3::Z) > 0.99));
+    }
+
+    /// Grid plane of n×n points 0.1 apart with Gaussian height noise `sigma`, exact normals.
+    fn noisy_grid_plane(n: usize, sigma: f32, seed: u64) -> Vec<Vec3> {
+        use rand_distr::{Distribution, Normal};
+        let mut rng = crate::seed::run_rng(seed);
+        let noise = Normal::new(0.0f32, sigma).unwrap();
+        (0..n * n)
+            .map(|i| {
+                let z = noise.sample(&mut rng);
+                Vec3::new((i % n) as f32 * 0.1, (i / n) as f32 * 0.1, z)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn regression_high_noise_is_not_held_back_by_neighbours_on_the_points_own_side() {
+        // σ = 2δ: 3D-distance weights kept about half of the noise (rms ratio 0.47 on this
+        // kind of plane); tangent-plane weights and the refits remove most of it.
+        let pts = noisy_grid_plane(60, 0.2, 5);
+        let nrm = vec![Vec3::Z; pts.len()];
+        let s = vec![0.0; pts.len()];
+        for method in [Method::Kernel, Method::LocalPlanes] {
+            let params = Params {
+                method,
+                place_edges: false,
+                ..Params::default()
+            };
+            let out = smooth(&pts, &nrm, &s, 0.1, &params, None, &Progress::hidden());
+            let inner = |ps: &[Vec3]| -> Vec<f32> {
+                ps.iter()
+                    .filter(|p| p.x > 1.5 && p.x < 4.5 && p.y > 1.5 && p.y < 4.5)
+                    .map(|p| p.z)
+                    .collect()
+            };
+            let rms = |v: Vec<f32>| (v.iter().map(|z| z * z).sum::<f32>() / v.len() as f32).sqrt();
+            let (before, after) = (rms(inner(&pts)), rms(inner(&out.positions)));
+            assert!(after < 0.3 * before, "{method:?}: rms {before} -> {after}");
+        }
+    }
+
+    #[test]
+    fn the_sphere_fit_keeps_a_noisy_spheres_radius_where_the_plane_fit_shrinks_it() {
+        let mesh = crate::shapes::icosphere(1.0, 5);
+        let mut cloud = crate::sampling::sample_uniform(&mesh, 6_000, 4);
+        let tree = KdTree::new(&cloud.positions);
+        let d = crate::spatial::delta(&cloud.positions, &tree);
+        crate::sampling::add_normal_noise(&mut cloud, 0.5 * d, 6);
+        let nrm: Vec<Vec3> = cloud.positions.iter().map(|p| p.normalize()).collect();
+        let s = vec![0.0; cloud.len()];
+        let radial = |ps: &[Vec3]| {
+            let e: Vec<f32> = ps.iter().map(|p| p.length() - 1.0).collect();
+            let mean = e.iter().sum::<f32>() / e.len() as f32;
+            let abs = e.iter().map(|x| x.abs()).sum::<f32>() / e.len() as f32;
+            (mean, abs)
+        };
+        let run = |fit| {
+            let params = Params {
+                fit,
+                radius: 10.0,
+                place_edges: false,
+                ..Params::default()
+            };
+            let out = smooth(
+                &cloud.positions,
+                &nrm,
+                &s,
+                d,
+                &params,
+                None,
+                &Progress::hidden(),
+            );
+            radial(&out.positions)
+        };
+        let (_, before) = radial(&cloud.positions);
+        let (plane_bias, _) = run(Fit::Plane);
+        let (sphere_bias, sphere_abs) = run(Fit::Sphere);
+        assert!(
+            sphere_abs < 0.5 * before,
+            "radial error {before} -> {sphere_abs}"
+        );
+        assert!(
+            plane_bias < 0.0,
+            "the plane fit moves points inside: {plane_bias}"
+        );
+        assert!(
+            sphere_bias.abs() < 0.25 * plane_bias.abs(),
+            "shrinkage: sphere {sphere_bias}, plane {plane_bias}"
+        );
     }
 
     /// Mean and max distance to the exact cube surface of half-side 0.5.

@@ -60,6 +60,11 @@ def main():
     ap.add_argument("--lr", type=float, default=2e-3)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--weight-decay", type=float, default=1e-3)
+    ap.add_argument("--val-source", action="append", default=[],
+                    help="hold out every row of this source (e.g. cad_round.stl) for validation; "
+                         "repeatable. Without it, 5%% of the rows at random")
+    ap.add_argument("--pos-weight", type=float, default=2.0,
+                    help="how much more often rows with s > 0 are drawn")
     ap.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--models", default=os.path.join(os.path.dirname(__file__), "..", "models"))
@@ -78,11 +83,23 @@ def main():
     y = np.load(os.path.join(a.data, "y.npy")).astype(np.float32)
     n, _, k, _ = x.shape
     rng = np.random.default_rng(a.seed)
-    order = rng.permutation(n)
-    n_val = max(1, n // 20)
-    val, train = np.sort(order[:n_val]), order[n_val:]
-    # Rows near features are rarer; draw them twice as often.
-    w = np.where(y[train] > 0, 2.0, 1.0)
+    if a.val_source:
+        # Whole held-out shapes measure generalisation; random rows share clouds with training.
+        held = np.zeros(n, dtype=bool)
+        names = {src["source"] for src in meta["sources"]}
+        for name in a.val_source:
+            if name not in names:
+                raise SystemExit(f"--val-source {name}: not a source of {a.data}; sources: {sorted(names)}")
+        for src in meta["sources"]:
+            if src["source"] in a.val_source:
+                held[src["first"]:src["first"] + src["rows"]] = True
+        val, train = np.flatnonzero(held), rng.permutation(np.flatnonzero(~held))
+    else:
+        order = rng.permutation(n)
+        val, train = np.sort(order[:max(1, n // 20)]), order[max(1, n // 20):]
+    n_val = len(val)
+    # Rows near features are rarer; draw them more often.
+    w = np.where(y[train] > 0, a.pos_weight, 1.0)
     w /= w.sum()
     logging.info("data %s: %d rows (%d val), %.1f%% with s>0, dataset %s, device %s",
                  a.data, n, n_val, 100 * (y > 0).mean(), meta["dataset_id"], a.device)
@@ -101,7 +118,11 @@ def main():
         with torch.no_grad():
             p = torch.cat([net(xv[i:i + 512]).squeeze(1) for i in range(0, n_val, 512)])
         net.train()
-        return float(F.mse_loss(p.clamp(0, 1), yv)), float((yv ** 2).mean())
+        p = p.clamp(0, 1)
+        # Squared error on rows away from features (false positives) vs near them.
+        neg = yv == 0
+        fp = float(((p - yv) ** 2)[neg].sum()) / n_val
+        return float(F.mse_loss(p, yv)), float((yv ** 2).mean()), fp
 
     t0 = time.time()
     best = (float("inf"), None, 0)
@@ -118,9 +139,9 @@ def main():
             opt.step()
             sched.step()
             total += loss.item()
-        mse, zero = evaluate()
-        logging.info("epoch %d: train loss %.5f, val MSE %.5f (all-zero %.5f), %.0f s",
-                     epoch + 1, total / max(1, len(train) // a.batch), mse, zero, time.time() - t0)
+        mse, zero, fp = evaluate()
+        logging.info("epoch %d: train loss %.5f, val MSE %.5f (all-zero %.5f, of it on s=0 rows %.5f), %.0f s",
+                     epoch + 1, total / max(1, len(train) // a.batch), mse, zero, fp, time.time() - t0)
         if mse < best[0]:
             best = (mse, {k: v.detach().clone() for k, v in net.state_dict().items()}, epoch + 1)
     # Early stopping: keep the epoch with the lowest validation error.
@@ -133,8 +154,8 @@ def main():
     dummy = torch.zeros(2, 1, k, k)
     torch.onnx.export(net, dummy, onnx_path, input_names=["heightmap"], output_names=["sharpness"],
                       dynamic_axes={"heightmap": {0: "n"}, "sharpness": {0: "n"}}, opset_version=20, dynamo=False)
-    # Golden rows: the first validation rows, which cover several sources.
-    gin = np.ascontiguousarray(x[val[:16]]).astype(np.float32)
+    # Golden rows: 16 validation rows spread over the held-out set.
+    gin = np.ascontiguousarray(x[val[::max(1, n_val // 16)][:16]]).astype(np.float32)
     with torch.no_grad():
         gout = net(torch.from_numpy(gin)).numpy().astype(np.float32)
     np.save(os.path.join(a.models, NAME + ".golden.in.npy"), gin)
@@ -143,7 +164,7 @@ def main():
     manifest_path = os.path.join(a.models, "manifest.json")
     manifest = json.load(open(manifest_path)) if os.path.exists(manifest_path) else {"models": []}
     manifest["models"] = [m for m in manifest["models"] if m["name"] != NAME]
-    mse, zero = evaluate()
+    mse, zero, _ = evaluate()
     manifest["models"].append({
         "name": NAME,
         "version": VERSION,
@@ -161,6 +182,8 @@ def main():
         "epochs": a.epochs,
         "best_epoch": best[2],
         "weight_decay": a.weight_decay,
+        "val_sources": a.val_source,
+        "pos_weight": a.pos_weight,
         "golden": {"input": NAME + ".golden.in.npy", "output": NAME + ".golden.out.npy"},
         "metrics": {"val_mse": mse, "val_mse_all_zero": zero},
     })
