@@ -77,6 +77,8 @@ def main():
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--json", default=None)
     ap.add_argument("--only", default=None, help="comma-separated mesh names")
+    ap.add_argument("--variant", action="append", default=[],
+                    help="extra Crease run, NAME=ARGS (e.g. 'crease-2pass=--iterations 2'); repeatable")
     a = ap.parse_args()
     os.makedirs(a.out, exist_ok=True)
     meshes = a.only.split(",") if a.only else MESHES
@@ -95,10 +97,12 @@ def main():
             pts, nrm = load_xyz(base + "-n.xyz")
             outputs = {"noisy input": base + "-n.xyz"}
             times = {}
-            t = time.time()
-            run([a.crease, "smooth", base + "-n.ply", "-o", base + "-crease.ply"])
-            times["crease"] = time.time() - t
-            outputs["crease"] = base + "-crease.ply"
+            for v in ["crease="] + a.variant:
+                name, _, extra = v.partition("=")
+                t = time.time()
+                run([a.crease, "smooth", base + "-n.ply", "-o", base + f"-{name}.ply"] + extra.split())
+                times[name] = time.time() - t
+                outputs[name] = base + f"-{name}.ply"
             for name, fn in [("rimls", lambda: rimls_apss(pts, nrm, delta, "rimls")),
                              ("apss", lambda: rimls_apss(pts, nrm, delta, "apss")),
                              ("cgal-bilateral", lambda: bilateral(pts, nrm, delta))]:

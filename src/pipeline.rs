@@ -91,6 +91,9 @@ pub enum Stage {
         /// Place clones of near-edge points on the edges.
         #[serde(default = "default_true")]
         place_edges: bool,
+        /// Surface fitted to each point's weighted neighbours.
+        #[serde(default)]
+        fit: smooth::Fit,
     },
     /// A `patch` id per point (0 = largest patch) from flood fill bounded by sharp edges.
     /// Computes sharpness first when it is missing.
@@ -167,12 +170,14 @@ pub fn run(
                 method,
                 iterations,
                 place_edges,
+                fit,
             } => {
                 let p = smooth::Params {
                     radius: *radius,
                     method: *method,
                     iterations: *iterations,
                     place_edges: *place_edges,
+                    fit: *fit,
                     ..Default::default()
                 };
                 smooth_cloud(cloud, &p, progress)?;

@@ -55,6 +55,7 @@ def sha256(path):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--data", required=True)
+    ap.add_argument("--name", default=NAME, help="model name in models/manifest.json and its file stem")
     ap.add_argument("--epochs", type=int, default=6)
     ap.add_argument("--batch", type=int, default=128)
     ap.add_argument("--lr", type=float, default=2e-3)
@@ -150,7 +151,7 @@ def main():
 
     net.eval().cpu()
     os.makedirs(a.models, exist_ok=True)
-    onnx_path = os.path.join(a.models, NAME + ".onnx")
+    onnx_path = os.path.join(a.models, a.name + ".onnx")
     dummy = torch.zeros(2, 1, k, k)
     torch.onnx.export(net, dummy, onnx_path, input_names=["heightmap"], output_names=["sharpness"],
                       dynamic_axes={"heightmap": {0: "n"}, "sharpness": {0: "n"}}, opset_version=20, dynamo=False)
@@ -158,17 +159,17 @@ def main():
     gin = np.ascontiguousarray(x[val[::max(1, n_val // 16)][:16]]).astype(np.float32)
     with torch.no_grad():
         gout = net(torch.from_numpy(gin)).numpy().astype(np.float32)
-    np.save(os.path.join(a.models, NAME + ".golden.in.npy"), gin)
-    np.save(os.path.join(a.models, NAME + ".golden.out.npy"), gout)
+    np.save(os.path.join(a.models, a.name + ".golden.in.npy"), gin)
+    np.save(os.path.join(a.models, a.name + ".golden.out.npy"), gout)
 
     manifest_path = os.path.join(a.models, "manifest.json")
     manifest = json.load(open(manifest_path)) if os.path.exists(manifest_path) else {"models": []}
-    manifest["models"] = [m for m in manifest["models"] if m["name"] != NAME]
+    manifest["models"] = [m for m in manifest["models"] if m["name"] != a.name]
     mse, zero, _ = evaluate()
     manifest["models"].append({
-        "name": NAME,
+        "name": a.name,
         "version": VERSION,
-        "file": NAME + ".onnx",
+        "file": a.name + ".onnx",
         "sha256": sha256(onnx_path),
         "bytes": os.path.getsize(onnx_path),
         "parameters": params,
@@ -184,7 +185,7 @@ def main():
         "weight_decay": a.weight_decay,
         "val_sources": a.val_source,
         "pos_weight": a.pos_weight,
-        "golden": {"input": NAME + ".golden.in.npy", "output": NAME + ".golden.out.npy"},
+        "golden": {"input": a.name + ".golden.in.npy", "output": a.name + ".golden.out.npy"},
         "metrics": {"val_mse": mse, "val_mse_all_zero": zero},
     })
     with open(manifest_path, "w") as f:
