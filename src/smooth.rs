@@ -893,8 +893,9 @@ mod tests {
 
     #[test]
     fn regression_high_noise_is_not_held_back_by_neighbours_on_the_points_own_side() {
-        // σ = 2δ: 3D-distance weights kept about half of the noise (rms ratio 0.47 on this
-        // kind of plane); tangent-plane weights and the refits remove most of it.
+        // σ = 2δ: weights of the 3D distance favour neighbours lifted to the point's own side.
+        // Measured rms ratios here: 0.12 (kernel) and 0.12 (Gaussian) with tangent-plane
+        // weights, 0.16 for the Gaussian with 3D weights even with the refits.
         let pts = noisy_grid_plane(60, 0.2, 5);
         let nrm = vec![Vec3::Z; pts.len()];
         let s = vec![0.0; pts.len()];
@@ -913,7 +914,7 @@ mod tests {
             };
             let rms = |v: Vec<f32>| (v.iter().map(|z| z * z).sum::<f32>() / v.len() as f32).sqrt();
             let (before, after) = (rms(inner(&pts)), rms(inner(&out.positions)));
-            assert!(after < 0.3 * before, "{method:?}: rms {before} -> {after}");
+            assert!(after < 0.15 * before, "{method:?}: rms {before} -> {after}");
         }
     }
 
