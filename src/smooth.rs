@@ -148,6 +148,7 @@ pub struct KernelScratch {
     grid: RadialGrid,
     gw: Vec<f32>,
     uv: Vec<Vec2>,
+    rho: Vec<f32>,
     near: Vec<u32>,
     chains: Vec<(u32, u32, f32)>,
     /// Neighbours of the last point, within R.
@@ -168,6 +169,11 @@ impl KernelScratch {
             mls: grid::spoke_scratch(),
             ..Default::default()
         }
+    }
+
+    /// Position and normal the kernel sits at: `at`, else point `i`'s own.
+    fn origin(&self, f: &Field, i: usize) -> (Vec3, Vec3) {
+        self.at.unwrap_or((f.positions[i], f.normals[i]))
     }
 }
 
@@ -260,23 +266,26 @@ fn barycentric(q: Vec2, a: Vec2, b: Vec2, c: Vec2) -> Option<[f32; 3]> {
     Some([1.0 - l1 - l2, l1, l2])
 }
 
-/// Tangent-plane coordinates of every grid vertex (`out[0]` is the centre), so neighbours
-/// are located by where they lie along the surface, whatever their noise offset.
-fn planar_grid(g: &RadialGrid, out: &mut Vec<Vec2>) {
+/// Tangent-plane coordinates of every grid vertex (`uv[0]` is the centre) and their radii
+/// (`rho`, without the centre), so neighbours are located by where they lie along the surface,
+/// whatever their noise offset.
+fn planar_grid(g: &RadialGrid, uv: &mut Vec<Vec2>, rho: &mut Vec<f32>) {
     let t2 = g.normal.cross(g.tangent);
-    out.clear();
-    out.push(Vec2::ZERO);
-    out.extend(g.points.iter().map(|p| {
+    uv.clear();
+    uv.push(Vec2::ZERO);
+    uv.extend(g.points.iter().map(|p| {
         let v = *p - g.center;
         Vec2::new(v.dot(g.tangent), v.dot(t2))
     }));
+    rho.clear();
+    rho.extend(uv[1..].iter().map(|v| v.length()));
 }
 
 /// Weight of neighbour `q` interpolated on the triangulated grid: its triangle is found from
 /// its polar coordinates (angle → spoke pair, radius → rings) and it is interpolated in the
 /// tangent plane, so its height above the grid does not matter; zero when it lies beyond the
 /// grid or when any corner of its triangle has zero weight (beyond a barrier).
-fn locate_weight(g: &RadialGrid, gw: &[f32], uv: &[Vec2], q: Vec3) -> f32 {
+fn locate_weight(g: &RadialGrid, gw: &[f32], uv: &[Vec2], rho: &[f32], q: Vec3) -> f32 {
     let (ni, nj) = (g.rings, g.spokes);
     let t2 = g.normal.cross(g.tangent);
     let v = q - g.center;
@@ -288,11 +297,7 @@ fn locate_weight(g: &RadialGrid, gw: &[f32], uv: &[Vec2], q: Vec3) -> f32 {
     let j1 = (j0 + 1) % nj;
     // uv[0] is the centre; grid vertex (i, j) is uv[1 + i·nj + j].
     let at = |i: usize, j: usize| i * nj + j;
-    let ring = |j: usize| {
-        (0..ni)
-            .position(|i| uv[1 + at(i, j)].length() > r)
-            .unwrap_or(ni)
-    };
+    let ring = |j: usize| (0..ni).position(|i| rho[at(i, j)] > r).unwrap_or(ni);
     let (a, b) = (ring(j0), ring(j1));
     let lo = a.min(b).saturating_sub(1);
     let hi = (a.max(b) + 1).min(ni);
@@ -331,22 +336,12 @@ pub fn kernel_weights(
     s_min: f32,
     k: &mut KernelScratch,
 ) {
-    grid::unfold_into(
-        surface,
-        k.at.map_or(f.positions[i], |a| a.0),
-        k.at.map_or(f.normals[i], |a| a.1),
-        grid,
-        &mut k.mls,
-        &mut k.grid,
-    );
+    let (p, n) = k.origin(f, i);
+    grid::unfold_into(surface, p, n, grid, &mut k.mls, &mut k.grid);
     k.cut = grid_weights(&k.grid, s_min, &mut k.gw);
     let g = &k.grid;
-    planar_grid(g, &mut k.uv);
-    f.tree.within_into(
-        k.at.map_or(f.positions[i], |a| a.0),
-        grid.radius,
-        &mut k.nbrs,
-    );
+    planar_grid(g, &mut k.uv, &mut k.rho);
+    f.tree.within_into(p, grid.radius, &mut k.nbrs);
     k.nbrs.sort_unstable();
     k.weights.clear();
     for &j in &k.nbrs {
@@ -354,7 +349,7 @@ pub fn kernel_weights(
         let w = if j as usize == i {
             1.0
         } else {
-            locate_weight(g, &k.gw, &k.uv, f.positions[j as usize])
+            locate_weight(g, &k.gw, &k.uv, &k.rho, f.positions[j as usize])
         };
         k.weights.push(w);
     }
@@ -363,10 +358,7 @@ pub fn kernel_weights(
 /// Isotropic Gaussian weights (σ = R/3) of point `i`'s neighbours within `radius`, by
 /// distance in the point's tangent plane.
 fn gaussian_weights(f: &Field, i: usize, radius: f32, k: &mut KernelScratch) {
-    let (p, n) = (
-        k.at.map_or(f.positions[i], |a| a.0),
-        k.at.map_or(f.normals[i], |a| a.1),
-    );
+    let (p, n) = k.origin(f, i);
     k.cut = false;
     f.tree.within_into(p, radius, &mut k.nbrs);
     k.nbrs.sort_unstable();
@@ -521,10 +513,7 @@ pub fn weights(
 /// mean point along their mean normal, or the algebraic sphere fitted to their points and
 /// normals (falling back to the plane when the sphere is degenerate or farther than `radius`).
 fn displace(f: &Field, i: usize, k: &KernelScratch, fit: Fit, radius: f32) -> (Vec3, Vec3) {
-    let (p, n) = (
-        k.at.map_or(f.positions[i], |a| a.0),
-        k.at.map_or(f.normals[i], |a| a.1),
-    );
+    let (p, n) = k.origin(f, i);
     // Moments about p keep the sphere fit well conditioned at any coordinate offset.
     let (mut sw, mut sq, mut sn, mut sqn, mut sqq) =
         (0.0f32, Vec3::ZERO, Vec3::ZERO, 0.0f32, 0.0f32);
@@ -627,7 +616,7 @@ pub fn smooth_pass(
             k.at = None;
             let mut out = moved(f, &surface, i, params, barriers, &mut k);
             for _ in 0..RECENTER_STEPS {
-                if out.0.distance(k.at.map_or(f.positions[i], |a| a.0)) < RECENTER_MIN * f.delta {
+                if out.0.distance(k.origin(f, i).0) < RECENTER_MIN * f.delta {
                     break;
                 }
                 // Weights centred on a point far off the surface favour neighbours on its side
