@@ -180,11 +180,14 @@ pub enum Command {
         #[arg(long, value_enum, default_value_t = crate::smooth::Method::Kernel)]
         method: crate::smooth::Method,
         /// Smoothing passes.
-        #[arg(long, default_value_t = 1)]
+        #[arg(long, default_value_t = crate::smooth::DEFAULT_ITERATIONS)]
         iterations: usize,
         /// Surface fitted to each point's weighted neighbours.
         #[arg(long, value_enum, default_value_t = crate::smooth::Fit::Sphere)]
         fit: crate::smooth::Fit,
+        /// Rings and spokes of the kernel's radial grid (4 to 64).
+        #[arg(long, default_value_t = crate::smooth::KERNEL_GRID)]
+        grid: usize,
         /// Barrier sharpness s_min.
         #[arg(long, default_value_t = crate::smooth::S_MIN)]
         s_min: f32,
@@ -681,6 +684,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
             method,
             iterations,
             fit,
+            grid,
             s_min,
             no_edge_points,
             ascii,
@@ -698,6 +702,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
                 method,
                 place_edges: !no_edge_points,
                 fit,
+                grid,
             };
             pipeline::smooth_cloud(&mut cloud, &p, &progress)?;
             write_plain(&output, &cloud, ascii)?;

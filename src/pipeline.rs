@@ -94,6 +94,9 @@ pub enum Stage {
         /// Surface fitted to each point's weighted neighbours.
         #[serde(default)]
         fit: smooth::Fit,
+        /// Rings and spokes of the kernel's radial grid (4 to 64).
+        #[serde(default = "default_kernel_grid")]
+        grid: usize,
     },
     /// A `patch` id per point (0 = largest patch) from flood fill bounded by sharp edges.
     /// Computes sharpness first when it is missing.
@@ -107,8 +110,11 @@ pub enum Stage {
 fn default_smooth_radius() -> f32 {
     smooth::DEFAULT_RADIUS
 }
+fn default_kernel_grid() -> usize {
+    smooth::KERNEL_GRID
+}
 fn default_iterations() -> usize {
-    1
+    smooth::DEFAULT_ITERATIONS
 }
 fn default_true() -> bool {
     true
@@ -171,6 +177,7 @@ pub fn run(
                 iterations,
                 place_edges,
                 fit,
+                grid,
             } => {
                 let p = smooth::Params {
                     radius: *radius,
@@ -178,6 +185,7 @@ pub fn run(
                     iterations: *iterations,
                     place_edges: *place_edges,
                     fit: *fit,
+                    grid: *grid,
                     ..Default::default()
                 };
                 smooth_cloud(cloud, &p, progress)?;
@@ -370,6 +378,12 @@ pub fn smooth_cloud(
         return Err(PipelineError::BadParameter {
             stage: "smooth",
             message: format!("iterations = {}; use 1 to 20", p.iterations),
+        });
+    }
+    if !(4..=64).contains(&p.grid) {
+        return Err(PipelineError::BadParameter {
+            stage: "smooth",
+            message: format!("grid = {}; use 4 to 64 rings and spokes", p.grid),
         });
     }
     let (out, mut s) = with_field(cloud, "smooth", progress, |f| {

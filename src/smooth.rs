@@ -19,6 +19,12 @@ pub const S_MIN: f32 = 0.3;
 /// Rise above the lowest sharpness seen so far on a spoke that makes a maximum a crossing;
 /// keeps noise along a ridge from cutting spokes that run along it.
 const RISE: f32 = 0.1;
+/// Default smoothing passes: the second pass runs on the first's output (docs/results.md).
+pub const DEFAULT_ITERATIONS: usize = 2;
+/// Rings and spokes of the smoothing kernel's radial grid: spacing R/15 ≈ 0.5δ at R = 8δ.
+/// The proxy surface (r = 3δ) interpolates sharpness smoothly at that scale; 15×15 grids gave
+/// the same D2M as 30×30 within 2% (docs/results.md) at a third of the time.
+pub const KERNEL_GRID: usize = 15;
 /// Refits of a point's kernel from where its last step landed (MLS-style projection).
 const RECENTER_STEPS: usize = 2;
 /// Steps shorter than this (in δ) end the refits.
@@ -99,6 +105,8 @@ pub struct Params {
     pub place_edges: bool,
     /// Surface fitted to the weighted neighbours.
     pub fit: Fit,
+    /// Rings and spokes of the kernel grid.
+    pub grid: usize,
 }
 
 impl Default for Params {
@@ -106,10 +114,11 @@ impl Default for Params {
         Self {
             radius: DEFAULT_RADIUS,
             s_min: S_MIN,
-            iterations: 1,
+            iterations: DEFAULT_ITERATIONS,
             method: Method::Kernel,
             place_edges: true,
             fit: Fit::Sphere,
+            grid: KERNEL_GRID,
         }
     }
 }
@@ -500,7 +509,12 @@ pub fn weights(
     let radius = params.radius * f.delta;
     match (params.method, barriers) {
         (Method::Kernel, _) => {
-            kernel_weights(f, surface, i, &GridParams::new(radius), params.s_min, k)
+            let grid = GridParams {
+                rings: params.grid,
+                spokes: params.grid,
+                ..GridParams::new(radius)
+            };
+            kernel_weights(f, surface, i, &grid, params.s_min, k)
         }
         (Method::LocalPlanes, _) => local_plane_weights(f, i, radius, params.s_min, k),
         (Method::GraphAnd, Some(b)) => graph_weights(f, i, radius, b, false, k),
