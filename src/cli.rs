@@ -272,6 +272,9 @@ pub enum Command {
         /// Neighbourhood representation.
         #[arg(long, value_enum, default_value_t = Representation::Heightmap)]
         representation: Representation,
+        /// Normal angles: sort each ring ascending (rotation invariant, §3.1.4).
+        #[arg(long)]
+        sorted: bool,
         /// Points per sampled cloud.
         #[arg(long, default_value_t = 20_000)]
         points: usize,
@@ -287,9 +290,9 @@ pub enum Command {
         /// Largest heightmap radius, in δ.
         #[arg(long, default_value_t = 9.0)]
         radius_max: f32,
-        /// Image side in pixels.
-        #[arg(long, default_value_t = crate::heightmap::DEFAULT_SIZE)]
-        size: usize,
+        /// Side: heightmap pixels (default 64), or radial-grid rings and spokes (default 30).
+        #[arg(long)]
+        size: Option<usize>,
         /// Random seed.
         #[arg(long, default_value_t = 0)]
         seed: u64,
@@ -414,11 +417,7 @@ pub enum DatasetKind {
 }
 
 /// Neighbourhood representations a dataset can hold.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum Representation {
-    /// Cartesian k×k heightmaps (§3.2.2).
-    Heightmap,
-}
+pub use crate::representation::Kind as Representation;
 
 /// Settings of `crease serve`.
 #[derive(Debug, Args)]
@@ -623,7 +622,8 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Command::Dataset {
             kind: DatasetKind::Sharpness,
             output,
-            representation: Representation::Heightmap,
+            representation,
+            sorted,
             points,
             per_cloud,
             noise,
@@ -636,13 +636,19 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
             if !(radius_min > 0.0 && radius_min <= radius_max && radius_max <= 50.0) {
                 return Err(CliError::Usage(format!("--radius-min {radius_min} --radius-max {radius_max}: use 0 < min <= max <= 50 (in δ)")));
             }
+            let size = size.unwrap_or(crate::representation::Spec::new(representation).size);
             if !(8..=256).contains(&size) {
-                return Err(CliError::Usage(format!(
-                    "--size {size}: use 8 to 256 pixels"
-                )));
+                return Err(CliError::Usage(format!("--size {size}: use 8 to 256")));
+            }
+            if sorted && representation != Representation::NormalAngles {
+                return Err(CliError::Usage(
+                    "--sorted applies to --representation normal-angles only".into(),
+                ));
             }
             check_counts(points, noise.iter().copied().fold(0.0, f32::max))?;
-            let spec = crate::dataset::HeightmapDatasetSpec {
+            let spec = crate::dataset::DatasetSpec {
+                representation,
+                sorted,
                 points,
                 per_cloud,
                 noise,
@@ -651,7 +657,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
                 seed,
                 meshes: mesh,
             };
-            let meta = crate::dataset::write_heightmaps(&spec, &output, &progress)?;
+            let meta = crate::dataset::write(&spec, &output, &progress)?;
             println!(
                 "{}: {} rows from {} clouds (dataset {})",
                 output.display(),

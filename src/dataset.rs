@@ -1,6 +1,7 @@
 //! Training sets for the sharpness models (thesis §3.1.3.1, §3.2.2, §3.2.3): synthetic shapes
 //! and CAD meshes sampled at several densities and noise levels, with exact ground truth, turned
-//! into Cartesian heightmaps by the same code that inference uses. Written as NPY plus JSON.
+//! into rows of a [`representation`](crate::representation) by the same code that inference
+//! uses. Written as NPY plus JSON.
 
 use std::path::{Path, PathBuf};
 
@@ -9,11 +10,11 @@ use rand::Rng;
 use serde::Serialize;
 
 use crate::cloud::PointCloud;
-use crate::heightmap::{self, Frame, HeightmapParams, MAX_NEIGHBOURS_SHARPNESS};
 use crate::io::IoError;
 use crate::mesh::TriMesh;
 use crate::normals;
 use crate::progress::Progress;
+use crate::representation::{self, Cloud, Kind, Spec};
 use crate::sampling::{self, SampleMethod};
 use crate::seed::{point_rng, run_rng};
 use crate::spatial::{delta, KdTree};
@@ -34,9 +35,16 @@ pub const TRAINING_SHAPES: [Shape; 8] = [
     Shape::Wedge3,
 ];
 
-/// Settings of a heightmap dataset.
+/// Settings of a dataset.
 #[derive(Debug, Clone, Serialize)]
-pub struct HeightmapDatasetSpec {
+pub struct DatasetSpec {
+    /// Representation of the rows (left out of the JSON for heightmaps, so the ids of
+    /// datasets written before the field existed stay the same).
+    #[serde(skip_serializing_if = "is_heightmap")]
+    pub representation: Kind,
+    /// Normal angles: each ring sorted.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub sorted: bool,
     /// Points per sampled cloud.
     pub points: usize,
     /// Heightmaps taken from each cloud.
@@ -45,12 +53,27 @@ pub struct HeightmapDatasetSpec {
     pub noise: Vec<f32>,
     /// Radius range r, in δ of the (noisy) input, drawn uniformly per heightmap.
     pub radius: (f32, f32),
-    /// Image side k.
+    /// Side k: image pixels, or rings and spokes.
     pub size: usize,
     /// Run seed.
     pub seed: u64,
     /// CAD meshes added to the synthetic shapes.
     pub meshes: Vec<PathBuf>,
+}
+
+fn is_heightmap(k: &Kind) -> bool {
+    *k == Kind::Heightmap
+}
+
+impl DatasetSpec {
+    /// The representation of the rows.
+    pub fn representation(&self) -> Spec {
+        Spec {
+            kind: self.representation,
+            size: self.size,
+            sorted: self.sorted,
+        }
+    }
 }
 
 /// One sampled source cloud of the dataset.
@@ -75,15 +98,15 @@ pub struct SourceInfo {
 /// The JSON written beside the arrays.
 #[derive(Debug, Clone, Serialize)]
 pub struct Metadata {
-    /// Always "heightmap".
+    /// Representation name.
     pub representation: &'static str,
     /// Generator version.
     pub generator_version: u32,
     /// Dataset id: a hash of the spec.
     pub dataset_id: String,
     /// Settings.
-    pub spec: HeightmapDatasetSpec,
-    /// Heightmap contract: σ = 5r/k, neighbour cap, +1 offset, normals.
+    pub spec: DatasetSpec,
+    /// Representation contract (copied into the manifest entry of a model trained on it).
     pub contract: serde_json::Value,
     /// Arrays and their shapes.
     pub arrays: serde_json::Value,
@@ -98,11 +121,7 @@ struct Source {
     segments: bool,
 }
 
-fn sources(
-    spec: &HeightmapDatasetSpec,
-    method: SampleMethod,
-    seed: u64,
-) -> Result<Vec<Source>, IoError> {
+fn sources(spec: &DatasetSpec, method: SampleMethod, seed: u64) -> Result<Vec<Source>, IoError> {
     let mut out = Vec::new();
     for (i, shape) in TRAINING_SHAPES.iter().enumerate() {
         let (clean, features) =
@@ -133,7 +152,7 @@ fn sources(
     Ok(out)
 }
 
-/// Rows of one dataset: heightmaps, targets, radii (in δ) and source index.
+/// Rows of one dataset: representations, targets and radii (in δ).
 #[derive(Default)]
 pub struct Rows {
     /// k·k values per row.
@@ -144,14 +163,11 @@ pub struct Rows {
     pub r: Vec<f32>,
 }
 
-/// Builds the heightmap dataset in memory.
-pub fn build_heightmaps(
-    spec: &HeightmapDatasetSpec,
-    progress: &Progress,
-) -> Result<(Rows, Vec<SourceInfo>), IoError> {
+/// Builds the dataset in memory.
+pub fn build(spec: &DatasetSpec, progress: &Progress) -> Result<(Rows, Vec<SourceInfo>), IoError> {
     let mut rows = Rows::default();
     let mut infos = Vec::new();
-    let k = spec.size;
+    let repr = spec.representation();
     for (m, method) in [SampleMethod::Uniform, SampleMethod::Poisson]
         .into_iter()
         .enumerate()
@@ -180,28 +196,29 @@ pub fn build_heightmaps(
                 let mut pick = sample(&mut run_rng(cseed), cloud.len(), take).into_vec();
                 pick.sort_unstable();
                 let first = rows.y.len();
+                let c = Cloud {
+                    positions: &cloud.positions,
+                    normals: &nrm,
+                    tree: &tree,
+                    delta: d_in,
+                };
+                let surface = c.surface();
                 let maps: Vec<(Vec<f32>, f32)> =
-                    progress.map_indexed(pick.len(), "dataset: heightmaps", |j| {
+                    progress.map_indexed(pick.len(), "dataset: rows", |j| {
                         let i = pick[j];
                         let mut rng = point_rng(cseed, i as u64);
                         let rad = rng.random_range(spec.radius.0..=spec.radius.1);
                         let angle = rng.random_range(0.0..std::f32::consts::TAU);
-                        let params = HeightmapParams {
-                            size: k,
-                            radius: rad * d_in,
-                            max_neighbours: MAX_NEIGHBOURS_SHARPNESS,
-                            seed: cseed,
-                        };
-                        let mut out = vec![0f32; k * k];
-                        let frame = Frame::new(cloud.positions[i], nrm[i], angle);
-                        heightmap::sparse_into(
-                            &cloud.positions,
-                            Some(&nrm),
-                            &tree,
+                        let mut out = vec![0f32; repr.len()];
+                        representation::build_into(
+                            &repr,
+                            &c,
+                            Some(&surface),
                             i,
-                            &frame,
-                            &params,
-                            &mut heightmap::Scratch::default(),
+                            rad,
+                            angle,
+                            cseed,
+                            &mut representation::Scratch::default(),
                             &mut out,
                         );
                         (out, rad)
@@ -226,25 +243,26 @@ pub fn build_heightmaps(
     Ok((rows, infos))
 }
 
-fn dataset_id(spec: &HeightmapDatasetSpec) -> String {
+fn dataset_id(spec: &DatasetSpec) -> String {
     use std::hash::{Hash, Hasher};
     let mut h = std::collections::hash_map::DefaultHasher::new();
     serde_json::to_string(spec).unwrap_or_default().hash(&mut h);
     GENERATOR_VERSION.hash(&mut h);
-    format!("hm-v{GENERATOR_VERSION}-{:016x}", h.finish())
+    let prefix = match spec.representation {
+        Kind::Heightmap => "hm",
+        Kind::NormalAngles => "na",
+        Kind::RadialHeightmap => "rh",
+    };
+    format!("{prefix}-v{GENERATOR_VERSION}-{:016x}", h.finish())
 }
 
 /// Builds and writes `x.npy` [n,1,k,k], `y.npy` [n], `radius.npy` [n] and `meta.json` into `dir`.
-pub fn write_heightmaps(
-    spec: &HeightmapDatasetSpec,
-    dir: &Path,
-    progress: &Progress,
-) -> Result<Metadata, IoError> {
+pub fn write(spec: &DatasetSpec, dir: &Path, progress: &Progress) -> Result<Metadata, IoError> {
     std::fs::create_dir_all(dir).map_err(|source| IoError::Write {
         path: dir.to_path_buf(),
         source,
     })?;
-    let (rows, sources) = build_heightmaps(spec, progress)?;
+    let (rows, sources) = build(spec, progress)?;
     let n = rows.y.len();
     let k = spec.size;
     crate::io::write_atomic(
@@ -256,22 +274,13 @@ pub fn write_heightmaps(
         &dir.join("radius.npy"),
         &crate::npy::f32_bytes(&[n], &rows.r),
     )?;
+    let repr = spec.representation();
     let meta = Metadata {
-        representation: "heightmap",
+        representation: repr.name(),
         generator_version: GENERATOR_VERSION,
         dataset_id: dataset_id(spec),
         spec: spec.clone(),
-        contract: serde_json::json!({
-            "size": k,
-            "radius_unit": "delta of the input cloud (median nearest-neighbour distance)",
-            "sigma": "5 r / k",
-            "max_neighbours": MAX_NEIGHBOURS_SHARPNESS,
-            "offset": 1.0,
-            "empty": 0.0,
-            "normals": "oriented PCA, k = 30, back-facing neighbours culled",
-            "tangent_frame": "glam any_orthonormal_pair rotated by a random angle (training) / 0 (inference)",
-            "ground_truth": "max(0, 1 - d / (4 delta_clean))",
-        }),
+        contract: repr.contract(),
         arrays: serde_json::json!({"x": [n, 1, k, k], "y": [n], "radius": [n]}),
         sources,
     };
@@ -286,7 +295,9 @@ mod tests {
 
     #[test]
     fn small_dataset_is_deterministic_and_labelled() {
-        let spec = HeightmapDatasetSpec {
+        let spec = DatasetSpec {
+            representation: Kind::Heightmap,
+            sorted: false,
             points: 3000,
             per_cloud: 50,
             noise: vec![0.0, 1.5],
@@ -295,7 +306,7 @@ mod tests {
             seed: 3,
             meshes: vec![],
         };
-        let (a, infos) = build_heightmaps(&spec, &Progress::hidden()).unwrap();
+        let (a, infos) = build(&spec, &Progress::hidden()).unwrap();
         assert_eq!(a.y.len(), 8 * 2 * 2 * 50);
         assert_eq!(a.x.len(), a.y.len() * 32 * 32);
         assert_eq!(infos.len(), 32);
@@ -304,8 +315,53 @@ mod tests {
         assert!(a.y.iter().any(|s| *s > 0.5), "some rows near features");
         // Sphere rows carry no sharpness.
         assert!(a.y[..100].iter().all(|s| *s == 0.0));
-        let (b, _) = build_heightmaps(&spec, &Progress::hidden()).unwrap();
+        let (b, _) = build(&spec, &Progress::hidden()).unwrap();
         assert_eq!(a.x, b.x);
         assert_eq!(a.y, b.y);
+    }
+
+    #[test]
+    fn a_sorted_normal_angles_dataset_holds_sorted_rings_of_angles() {
+        let spec = DatasetSpec {
+            representation: Kind::NormalAngles,
+            sorted: true,
+            points: 2000,
+            per_cloud: 20,
+            noise: vec![0.0],
+            radius: (3.0, 6.0),
+            size: 12,
+            seed: 5,
+            meshes: vec![],
+        };
+        let (a, _) = build(&spec, &Progress::hidden()).unwrap();
+        assert_eq!(a.x.len(), a.y.len() * 144);
+        assert!(a.x.iter().all(|v| (0.0..=std::f32::consts::PI).contains(v)));
+        assert!(a.x.chunks(12).all(|r| r.windows(2).all(|w| w[0] <= w[1])));
+        // Rows near features see bent normals, rows on the sphere hardly any.
+        let mean = |pick: &dyn Fn(f32) -> bool| {
+            let rows: Vec<&[f32]> =
+                a.x.chunks(144)
+                    .zip(&a.y)
+                    .filter(|(_, y)| pick(**y))
+                    .map(|(r, _)| r)
+                    .collect();
+            rows.iter()
+                .map(|r| r.iter().sum::<f32>() / 144.0)
+                .sum::<f32>()
+                / rows.len() as f32
+        };
+        let (sharp, flat) = (mean(&|y| y > 0.7), mean(&|y| y == 0.0));
+        assert!(
+            sharp > 3.0 * flat,
+            "sharp rows {sharp} rad, flat rows {flat} rad"
+        );
+        assert_ne!(
+            dataset_id(&spec),
+            dataset_id(&DatasetSpec {
+                sorted: false,
+                ..spec.clone()
+            })
+        );
+        assert!(dataset_id(&spec).starts_with("na-v"));
     }
 }

@@ -27,6 +27,9 @@ pub enum InferError {
     /// Running the model failed.
     #[error("model '{name}': {message}")]
     Run { name: String, message: String },
+    /// The manifest's representation contract is not one this build can produce.
+    #[error("model '{name}': {message}")]
+    Representation { name: String, message: String },
 }
 
 /// A manifest entry (the fields inference needs).

@@ -2,7 +2,7 @@
 //!
 //! Data flows through [`pipeline`]: read ([`io`]) → validate ([`cloud`]) → normals
 //! ([`normals`]) → proxy surface ([`mls`]) → local representations ([`grid`],
-//! [`heightmap`]) → stages. Every radius is in multiples of δ ([`spatial::delta`]).
+//! [`heightmap`], [`representation`]) → stages. Every radius is in multiples of δ ([`spatial::delta`]).
 
 pub mod cli;
 pub mod cloud;
@@ -20,6 +20,7 @@ pub mod normals;
 pub mod npy;
 pub mod pipeline;
 pub mod progress;
+pub mod representation;
 pub mod sampling;
 pub mod seed;
 pub mod segment;

@@ -1,9 +1,14 @@
-"""Train the sharpness CNN with a spatial transformer on Cartesian heightmaps (thesis §3.2.2.2,
-Fig. 16), export ONNX plus golden input/output files, and update models/manifest.json.
+"""Train a sharpness CNN, export ONNX plus golden input/output files, and update
+models/manifest.json. The network follows the dataset's representation:
+
+- heightmap: the CNN with a spatial transformer on Cartesian heightmaps (thesis §3.2.2.2, Fig. 16);
+- normal-angles, radial-heightmap: the plain CNN of Fig. 10 on the 30x30 radial grid (§3.1.4,
+  §3.2.1), with batch norm after every convolution, padding that wraps around the spokes, and
+  random cyclic shifts of the spokes in training unless the rings are sorted.
 
     python training/train.py --data DIR [--epochs 6] [--seed 0] [--device cpu|cuda]
 
-DIR is written by `crease dataset sharpness --representation heightmap`. See training/README.md.
+DIR is written by `crease dataset sharpness --representation R`. See training/README.md.
 """
 
 import argparse
@@ -47,6 +52,29 @@ class Net(nn.Module):
         return self.body(x)
 
 
+class RadialNet(nn.Module):
+    """Fig. 10 CNN for k rings x k spokes: 3x3 convolutions (the first at full size, then three
+    strided), batch norm and ReLU, then two dense layers. Spokes are cyclic, so the padding wraps
+    around them; rings are not, so it is zero there."""
+
+    def __init__(self, size=30, width=16):
+        super().__init__()
+        chans = [1, width, 2 * width, 4 * width, 4 * width]
+        self.convs = nn.ModuleList(nn.Conv2d(a, b, 3, stride=1 if i == 0 else 2, padding=(1, 0), bias=False)
+                                   for i, (a, b) in enumerate(zip(chans, chans[1:])))
+        self.norms = nn.ModuleList(nn.BatchNorm2d(b) for b in chans[1:])
+        side = size
+        for _ in range(3):
+            side = (side - 1) // 2 + 1
+        self.head = nn.Sequential(nn.Flatten(), nn.Linear(chans[-1] * side * side, 64), nn.ReLU(), nn.Linear(64, 1))
+
+    def forward(self, x):
+        for conv, norm in zip(self.convs, self.norms):
+            x = torch.cat([x[..., -1:], x, x[..., :1]], dim=-1)
+            x = F.relu(norm(conv(x)))
+        return self.head(x)
+
+
 def sha256(path):
     with open(path, "rb") as f:
         return hashlib.sha256(f.read()).hexdigest()
@@ -83,6 +111,9 @@ def main():
     x = np.load(os.path.join(a.data, "x.npy"), mmap_mode="r")
     y = np.load(os.path.join(a.data, "y.npy")).astype(np.float32)
     n, _, k, _ = x.shape
+    rep = meta.get("representation", "heightmap")
+    radial = rep != "heightmap"
+    roll = radial and not meta["contract"].get("sorted", False)
     rng = np.random.default_rng(a.seed)
     if a.val_source:
         # Whole held-out shapes measure generalisation; random rows share clouds with training.
@@ -106,7 +137,7 @@ def main():
                  a.data, n, n_val, 100 * (y > 0).mean(), meta["dataset_id"], a.device)
 
     dev = torch.device(a.device)
-    net = Net(size=k).to(dev)
+    net = (RadialNet(size=k) if radial else Net(size=k)).to(dev)
     params = sum(p.numel() for p in net.parameters())
     opt = torch.optim.AdamW(net.parameters(), lr=a.lr, weight_decay=a.weight_decay)
     steps = a.epochs * (len(train) // a.batch)
@@ -132,7 +163,13 @@ def main():
         total = 0.0
         for b in range(len(train) // a.batch):
             idx = np.sort(picks[b * a.batch:(b + 1) * a.batch])
-            xb = torch.from_numpy(np.ascontiguousarray(x[idx])).to(dev)
+            xb = np.ascontiguousarray(x[idx])
+            if roll:
+                # Rotation invariance: cyclic shifts of the spokes (§3.1.4).
+                shift = rng.integers(0, k, size=len(idx))
+                cols = (np.arange(k)[None, :] + shift[:, None]) % k
+                xb = np.take_along_axis(xb, cols[:, None, None, :].repeat(k, axis=2), axis=3)
+            xb = torch.from_numpy(xb).to(dev)
             yb = torch.from_numpy(y[idx]).to(dev)
             loss = F.mse_loss(net(xb).squeeze(1), yb)
             opt.zero_grad()
@@ -153,8 +190,9 @@ def main():
     os.makedirs(a.models, exist_ok=True)
     onnx_path = os.path.join(a.models, a.name + ".onnx")
     dummy = torch.zeros(2, 1, k, k)
-    torch.onnx.export(net, dummy, onnx_path, input_names=["heightmap"], output_names=["sharpness"],
-                      dynamic_axes={"heightmap": {0: "n"}, "sharpness": {0: "n"}}, opset_version=20, dynamo=False)
+    in_name = rep.replace("-", "_")
+    torch.onnx.export(net, dummy, onnx_path, input_names=[in_name], output_names=["sharpness"],
+                      dynamic_axes={in_name: {0: "n"}, "sharpness": {0: "n"}}, opset_version=20, dynamo=False)
     # Golden rows: 16 validation rows spread over the held-out set.
     gin = np.ascontiguousarray(x[val[::max(1, n_val // 16)][:16]]).astype(np.float32)
     with torch.no_grad():
@@ -174,9 +212,9 @@ def main():
         "bytes": os.path.getsize(onnx_path),
         "parameters": params,
         "opset": 20,
-        "inputs": {"heightmap": ["n", 1, k, k]},
+        "inputs": {in_name: ["n", 1, k, k]},
         "outputs": {"sharpness": ["n", 1]},
-        "representation": dict(meta["contract"], name="heightmap"),
+        "representation": dict(meta["contract"], name=rep),
         "dataset_id": meta["dataset_id"],
         "dataset_spec": meta["spec"],
         "seed": a.seed,
