@@ -114,7 +114,7 @@ fn main() {
     };
 
     println!("### Half-pipe, 20,000 area-uniform points, no noise (`synth half-pipe --seed 1`)\n");
-    println!("Total squared error against the exact ground truth, by heightmap radius.\n");
+    println!("Total squared error against the exact ground truth, by neighbourhood radius.\n");
     println!("| radius (δ) | all-zero | {name} | ratio | PCA baseline | ratio |");
     println!("|---|---|---|---|---|---|");
     let (c, f) = synth::sample_shape(Shape::HalfPipe, 20_000, 1);
@@ -183,5 +183,5 @@ fn main() {
     let big = noisy(c, &f, false, 0.0, 4);
     let t = Instant::now();
     let _ = run(&big, radius);
-    println!("\nSpeed: sharpness of 100,000 points (radius {radius}δ, heightmaps + CNN) in {:.1} s on this machine.", t.elapsed().as_secs_f64());
+    println!("\nSpeed: sharpness of 100,000 points (radius {radius}δ, representation + CNN) in {:.1} s on this machine.", t.elapsed().as_secs_f64());
 }

@@ -340,6 +340,35 @@ fn dataset_writes_npy_tensors_and_metadata() {
         "points",
     ]);
     assert_eq!(o.status.code(), Some(2));
+    // Normal angles on the radial grid: 30×30 by default, the contract says how.
+    let na = f.p("na");
+    let out = ok(&[
+        "dataset",
+        "sharpness",
+        "-o",
+        &na,
+        "--representation",
+        "normal-angles",
+        "--sorted",
+        "--points",
+        "2000",
+        "--per-cloud",
+        "5",
+        "--noise",
+        "0",
+    ]);
+    assert!(
+        out.contains("80 rows") && out.contains("(dataset na-v1-"),
+        "{out}"
+    );
+    let meta = json(&std::fs::read_to_string(format!("{na}/meta.json")).unwrap());
+    assert_eq!(meta["representation"], "normal-angles");
+    assert_eq!(meta["contract"]["sorted"], true);
+    assert_eq!(meta["arrays"]["x"], serde_json::json!([80, 1, 30, 30]));
+    assert_bad_input(
+        &["dataset", "sharpness", "-o", &na, "--sorted"],
+        "--sorted applies to --representation normal-angles only",
+    );
 }
 
 #[test]
@@ -357,6 +386,46 @@ fn smooth_segment_and_edges_run_on_a_noisy_cube() {
         crease::io::read_cloud(Path::new(p), &crease::io::ReadOptions::default()).unwrap()
     };
     let input = read(&s);
+
+    // Every shipped model, whatever its representation, fires on the cube's edges and not on
+    // its faces (sample --sharpness-gt marks which is which).
+    ok(&[
+        &[
+            "sample",
+            &f.p("cube.obj"),
+            "-o",
+            &f.p("gt.ply"),
+            "--points",
+            "8000",
+        ],
+        &seed[..],
+        &["--sharpness-gt"],
+    ]
+    .concat());
+    let gt_cloud = read(&f.p("gt.ply"));
+    let gt = gt_cloud.attribute_f32("sharpness_gt").unwrap();
+    for model in [
+        "sharpness-hm-stn",
+        "sharpness-hm-stn-cad",
+        "sharpness-na-cnn",
+    ] {
+        let m = f.p(&format!("{model}.ply"));
+        ok(&["sharpness", &f.p("gt.ply"), "-o", &m, "--model", model]);
+        let got = read(&m);
+        let s = got.attribute_f32("sharpness").unwrap();
+        let mean = |edge: bool| {
+            let v: Vec<f32> = (0..s.len())
+                .filter(|&i| (gt[i] > 0.75) == edge && (edge || gt[i] == 0.0))
+                .map(|i| s[i])
+                .collect();
+            v.iter().sum::<f32>() / v.len() as f32
+        };
+        let (on, off) = (mean(true), mean(false));
+        assert!(
+            on > 0.35 && off < 0.15,
+            "{model}: on edges {on}, on faces {off}"
+        );
+    }
 
     // smooth: the input points first and in order, then the edge points (edge = 1).
     ok(&["smooth", &s, "-o", &f.p("smooth.ply")]);
