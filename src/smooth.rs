@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 use crate::edges::{Barrier, EdgeGraph};
 use crate::grid::{self, GridParams, RadialGrid};
 use crate::kernel::exp_neg;
-use crate::mls::{self, Scratch, Surface};
+use crate::mls::{Scratch, Surface};
 use crate::progress::Progress;
 use crate::spatial::KdTree;
 
@@ -140,12 +140,13 @@ pub struct Field<'a> {
 impl<'a> Field<'a> {
     /// The MLS proxy surface (r = 3δ) that interpolates sharpness.
     pub fn surface(&self) -> Surface<'a> {
-        Surface::new(
-            self.positions,
-            self.normals,
-            self.tree,
-            mls::DEFAULT_RADIUS * self.delta,
-        )
+        crate::representation::Cloud {
+            positions: self.positions,
+            normals: self.normals,
+            tree: self.tree,
+            delta: self.delta,
+        }
+        .surface()
         .with_attribute(self.sharpness)
     }
 }
