@@ -284,10 +284,10 @@ pub enum Command {
         /// Noise levels, σ in δ, comma-separated.
         #[arg(long, value_delimiter = ',', default_value = "0,1.5,3")]
         noise: Vec<f32>,
-        /// Smallest heightmap radius, in δ.
+        /// Smallest neighbourhood radius, in δ.
         #[arg(long, default_value_t = 2.0)]
         radius_min: f32,
-        /// Largest heightmap radius, in δ.
+        /// Largest neighbourhood radius, in δ.
         #[arg(long, default_value_t = 9.0)]
         radius_max: f32,
         /// Side: heightmap pixels (default 64), or radial-grid rings and spokes (default 30).

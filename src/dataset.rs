@@ -213,7 +213,7 @@ pub fn build(spec: &DatasetSpec, progress: &Progress) -> Result<(Rows, Vec<Sourc
                         representation::build_into(
                             &repr,
                             &c,
-                            Some(&surface),
+                            &surface,
                             i,
                             rad,
                             angle,

@@ -70,11 +70,6 @@ impl Spec {
         self.size == 0
     }
 
-    /// True for the representations built on an unfolded radial grid.
-    pub fn needs_surface(&self) -> bool {
-        self.kind != Kind::Heightmap
-    }
-
     /// The contract written to a dataset's meta.json and a model's manifest entry.
     pub fn contract(&self) -> serde_json::Value {
         let common = serde_json::json!({
@@ -183,12 +178,12 @@ impl Default for Scratch {
 }
 
 /// One row for point `i`: radius in δ, tangent frame rotated by `angle`, heightmap subsets
-/// seeded by `seed`; `surface` is needed by the radial-grid kinds. Writes `spec.len()` values.
+/// seeded by `seed`; the radial-grid kinds unfold on `surface`. Writes `spec.len()` values.
 #[allow(clippy::too_many_arguments)]
 pub fn build_into(
     spec: &Spec,
     c: &Cloud,
-    surface: Option<&Surface>,
+    surface: &Surface,
     i: usize,
     radius: f32,
     angle: f32,
@@ -198,7 +193,7 @@ pub fn build_into(
 ) {
     let r = radius * c.delta;
     let (p, n) = (c.positions[i], c.normals[i]);
-    let Some(surface) = surface.filter(|_| spec.needs_surface()) else {
+    if spec.kind == Kind::Heightmap {
         let params = HeightmapParams {
             size: spec.size,
             radius: r,
@@ -217,7 +212,7 @@ pub fn build_into(
             out,
         );
         return;
-    };
+    }
     let params = GridParams {
         radius: r,
         rings: spec.size,
@@ -226,21 +221,18 @@ pub fn build_into(
     };
     grid::unfold_into(surface, p, n, &params, &mut s.mls, &mut s.grid);
     let g = &s.grid;
-    match spec.kind {
-        Kind::NormalAngles => {
-            for (o, a) in out.iter_mut().zip(g.normal_angles()) {
-                *o = a;
-            }
-            if spec.sorted {
-                for ring in out.chunks_mut(spec.size) {
-                    ring.sort_unstable_by(f32::total_cmp);
-                }
+    if spec.kind == Kind::NormalAngles {
+        for (o, a) in out.iter_mut().zip(g.normal_angles()) {
+            *o = a;
+        }
+        if spec.sorted {
+            for ring in out.chunks_mut(spec.size) {
+                ring.sort_unstable_by(f32::total_cmp);
             }
         }
-        _ => {
-            for (o, h) in out.iter_mut().zip(g.heights()) {
-                *o = h / r;
-            }
+    } else {
+        for (o, h) in out.iter_mut().zip(g.heights()) {
+            *o = h / r;
         }
     }
 }
@@ -283,7 +275,7 @@ mod tests {
         build_into(
             &spec,
             &c,
-            Some(&surface),
+            &surface,
             i,
             8.0,
             angle,

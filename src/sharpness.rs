@@ -52,7 +52,7 @@ pub fn compute(
             .enumerate()
             .for_each_init(representation::Scratch::default, |s, (j, row)| {
                 let i = start + j;
-                representation::build_into(&spec, &c, Some(&surface), i, radius, 0.0, 0, s, row);
+                representation::build_into(&spec, &c, &surface, i, radius, 0.0, 0, s, row);
             });
         let y = model.run(&[b, 1, k, k], &input[..b * len])?;
         out.extend(y.iter().take(b).map(|v| v.clamp(0.0, 1.0)));

@@ -165,11 +165,10 @@ pub struct KernelScratch {
     pub nbrs: Vec<u32>,
     /// True when a barrier cut the last point's kernel.
     pub cut: bool,
-    /// Where the kernel sits when not at the point: its position and normal.
-    pub at: Option<(Vec3, Vec3)>,
-
     /// Their weights, parallel to `nbrs`.
     pub weights: Vec<f32>,
+    /// Where the kernel sits when not at the point: its position and normal.
+    pub at: Option<(Vec3, Vec3)>,
 }
 
 impl KernelScratch {
