@@ -1,4 +1,5 @@
 # Crease: `make demo` runs the main job end to end; `make test` is the full check (CI runs it).
+# Both use the release profile, so the library and binary `make demo` built are reused by the tests.
 CARGO ?= cargo
 BIN := target/release/crease
 DEMO := out/demo
@@ -17,7 +18,7 @@ build:
 
 demo: build $(VENV)/.tools
 	@mkdir -p $(DEMO)
-	$(CARGO) run --release --quiet --example shapes -- $(DEMO)
+	$(BIN) shapes -o $(DEMO)
 	$(BIN) sample $(DEMO)/torus.obj -o $(DEMO)/torus_noisy.ply --points 50000 --noise 1.5 --seed 1
 	$(BIN) convert $(DEMO)/torus_noisy.ply $(DEMO)/torus_noisy.bin
 	$(BIN) info $(DEMO)/torus_noisy.bin
@@ -37,7 +38,8 @@ demo: build $(VENV)/.tools
 test: deploy-check
 	$(CARGO) fmt --check
 	$(CARGO) clippy --all-targets -- -D warnings
-	ORT_DYLIB_PATH="$$(ls $(CURDIR)/$(VENV)/lib/python3*/site-packages/onnxruntime/capi/libonnxruntime.so.1.* | head -1)" $(CARGO) test
+	$(CARGO) clippy --lib --no-default-features -- -D warnings
+	ORT_DYLIB_PATH="$$(ls $(CURDIR)/$(VENV)/lib/python3*/site-packages/onnxruntime/capi/libonnxruntime.so.1.* | head -1)" $(CARGO) test --release
 
 # Offline validation of the deployment files with tools from PyPI, in a local virtualenv.
 $(VENV)/.tools: Makefile

@@ -6,15 +6,15 @@ use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Through
 use glam::Vec3;
 use rayon::prelude::*;
 
-use crease::cloud::PointCloud;
-use crease::grid::{self, GridParams, RadialGrid};
-use crease::heightmap::{self, Frame, HeightmapParams};
+use crease::core::cloud::PointCloud;
+use crease::core::mesh::MeshIndex;
+use crease::core::mls::{Scratch, Surface};
+use crease::core::sampling::{sample_poisson, sample_uniform};
+use crease::core::shapes;
+use crease::core::spatial::{delta, KdTree};
 use crease::io::ply;
-use crease::mesh::MeshIndex;
-use crease::mls::{Scratch, Surface};
-use crease::sampling::{sample_poisson, sample_uniform};
-use crease::shapes;
-use crease::spatial::{delta, KdTree};
+use crease::local::grid::{self, GridParams, RadialGrid};
+use crease::local::heightmap::{self, Frame, HeightmapParams};
 
 struct Data {
     cloud: PointCloud,

@@ -6,11 +6,11 @@
 
 use std::path::PathBuf;
 
-use crease::eval::d2m;
+use crease::core::mesh::MeshIndex;
+use crease::core::spatial::{delta, KdTree};
+use crease::data::eval::d2m;
+use crease::data::synth;
 use crease::io::{read_cloud, read_mesh, ReadOptions};
-use crease::mesh::MeshIndex;
-use crease::spatial::{delta, KdTree};
-use crease::synth;
 use rayon::prelude::*;
 
 const BINS: [f32; 6] = [0.0, 1.0, 2.0, 4.0, 8.0, f32::INFINITY];

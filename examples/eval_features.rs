@@ -9,15 +9,15 @@
 use std::collections::HashMap;
 use std::path::Path;
 
-use crease::cloud::AttrData;
-use crease::edges::{EdgeGraph, EdgeParams};
-use crease::mesh::TriMesh;
-use crease::pipeline;
-use crease::progress::Progress;
-use crease::sampling::{self, SampleMethod};
-use crease::segment::{SegmentMethod, SegmentParams};
-use crease::spatial::{delta, KdTree};
-use crease::synth::{self, Feature};
+use crease::core::cloud::AttrData;
+use crease::core::mesh::TriMesh;
+use crease::core::progress::Progress;
+use crease::core::sampling::{self, SampleMethod};
+use crease::core::spatial::{delta, KdTree};
+use crease::data::synth::{self, Feature};
+use crease::features::edges::EdgeGraph;
+use crease::features::segment::SegmentMethod;
+use crease::pipeline::{self, Stage};
 use glam::Vec3;
 
 /// Smooth faces of a mesh: triangle components joined across edges with a dihedral angle of at
@@ -145,21 +145,29 @@ fn main() {
                 sampling::add_normal_noise(&mut c, noise * d, 1);
             }
             c.normals = None;
-            pipeline::compute_normals(&mut c, 30, &progress).expect("normals");
-            let mut cnn = c.clone();
-            pipeline::sharpness(&mut cnn, "sharpness-hm-stn", 8.0, &progress).expect("model");
+            let c = pipeline::run(c, &[Stage::Normals { k: 30 }], &progress)
+                .expect("normals")
+                .cloud;
+            let sharp = Stage::Sharpness {
+                model: "sharpness-hm-stn".into(),
+                radius: 8.0,
+            };
+            let cnn = pipeline::run(c.clone(), &[sharp], &progress)
+                .expect("model")
+                .cloud;
             let mut exact = c.clone();
             exact
                 .set_attribute("sharpness", AttrData::F32(gt.clone()))
                 .expect("gt");
             for (field, cloud) in [("cnn", cnn), ("exact", exact)] {
                 let count = |method| {
-                    let mut cl = cloud.clone();
-                    let p = SegmentParams {
-                        method,
-                        ..Default::default()
-                    };
-                    pipeline::segment_cloud(&mut cl, &p, &progress).expect("segment");
+                    let mut stage = Stage::default_of("segment").expect("segment stage");
+                    if let Stage::Segment { method: m, .. } = &mut stage {
+                        *m = method;
+                    }
+                    let cl = pipeline::run(cloud.clone(), &[stage], &progress)
+                        .expect("segment")
+                        .cloud;
                     let patch = cl.attribute("patch").expect("patch");
                     (0..patch.len())
                         .map(|i| patch.get_f32(i) as u32)
@@ -167,9 +175,11 @@ fn main() {
                         .map_or(0, |k| k + 1)
                 };
                 let (kw, kf) = (count(SegmentMethod::Weights), count(SegmentMethod::Flood));
-                let mut cl = cloud.clone();
-                let g = pipeline::edge_graph(&mut cl, &EdgeParams::default(), &progress)
-                    .expect("edges");
+                let edges = Stage::default_of("edges").expect("edges stage");
+                let g = pipeline::run(cloud.clone(), &[edges], &progress)
+                    .expect("edges")
+                    .graph
+                    .expect("graph");
                 let (prec, cov) = graph_scores(&g, &feats, d);
                 println!(
                     "| {} | {noise}δ | {field} | {faces_all} ({faces_big}) | {kw} | {kf} | {} | {} | {:.2} | {:.2} |",

@@ -6,13 +6,13 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
-use crease::mesh::TriMesh;
-use crease::normals;
-use crease::progress::Progress;
-use crease::sampling;
-use crease::sharpness;
-use crease::spatial::{delta, KdTree};
-use crease::synth::{self, Shape};
+use crease::core::mesh::TriMesh;
+use crease::core::normals;
+use crease::core::progress::Progress;
+use crease::core::sampling;
+use crease::core::spatial::{delta, KdTree};
+use crease::data::synth::{self, Shape};
+use crease::features::sharpness;
 use glam::{Mat3, Vec3};
 use rayon::prelude::*;
 
@@ -23,7 +23,7 @@ struct Case {
 }
 
 fn noisy(
-    mut cloud: crease::cloud::PointCloud,
+    mut cloud: crease::core::cloud::PointCloud,
     features: &[synth::Feature],
     segments: bool,
     noise: f32,
@@ -106,11 +106,17 @@ fn main() {
             .cloned()
             .unwrap_or_else(|| "../shared/data/meshes".into()),
     );
-    let model = crease::infer::cached(&name).unwrap_or_else(|e| panic!("{e}"));
+    let model = crease::features::infer::cached(&name).unwrap_or_else(|e| panic!("{e}"));
     let hidden = Progress::hidden();
     let run = |c: &Case, r: f32| {
-        sharpness::compute(&c.positions, &c.normals, &model, r, &hidden)
-            .unwrap_or_else(|e| panic!("{e}"))
+        let tree = crease::core::spatial::KdTree::new(&c.positions);
+        let cloud = crease::local::representation::Cloud {
+            positions: &c.positions,
+            normals: &c.normals,
+            tree: &tree,
+            delta: crease::core::spatial::delta(&c.positions, &tree),
+        };
+        sharpness::compute(&cloud, &model, r, &hidden).unwrap_or_else(|e| panic!("{e}"))
     };
 
     println!("### Half-pipe, 20,000 area-uniform points, no noise (`synth half-pipe --seed 1`)\n");

@@ -7,9 +7,9 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+use crease::core::sampling::sample_uniform;
+use crease::core::shapes;
 use crease::io::ply;
-use crease::sampling::sample_uniform;
-use crease::shapes;
 use futures::StreamExt;
 
 #[tokio::main]
@@ -27,7 +27,7 @@ async fn main() {
         .unwrap();
     let cloud = sample_uniform(&shapes::icosphere(1.0, 4), 300_000, 1);
     let body = ply::to_bytes(
-        &crease::cloud::PointCloud::from_positions(cloud.positions),
+        &crease::core::cloud::PointCloud::from_positions(cloud.positions),
         false,
     );
     let mut ids = Vec::new();

@@ -1,11 +1,11 @@
 //! Runs MLS projections and radial grids in a loop for profiling (perf record).
 //! Usage: cargo run --release --example profile_mls -- [mls|grid]
 
-use crease::grid::{self, GridParams, RadialGrid};
-use crease::mls::{Scratch, Surface};
-use crease::sampling::sample_poisson;
-use crease::shapes;
-use crease::spatial::{delta, KdTree};
+use crease::core::mls::{Scratch, Surface};
+use crease::core::sampling::sample_poisson;
+use crease::core::shapes;
+use crease::core::spatial::{delta, KdTree};
+use crease::local::grid::{self, GridParams, RadialGrid};
 
 fn main() {
     let what = std::env::args().nth(1).unwrap_or_else(|| "mls".into());

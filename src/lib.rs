@@ -1,33 +1,20 @@
 //! Crease: fine-feature recovery for scanned point clouds.
 //!
-//! Data flows through [`pipeline`]: read ([`io`]) → validate ([`cloud`]) → normals
-//! ([`normals`]) → proxy surface ([`mls`]) → local representations ([`grid`],
-//! [`heightmap`], [`representation`]) → stages. Every radius is in multiples of δ ([`spatial::delta`]).
+//! The layers, lowest first (see ARCHITECTURE.md; imports point down only):
+//! [`core`] (cloud, k-d tree and δ, normals, MLS, meshes) ← [`local`] (radial grid,
+//! heightmaps, model input contracts) ← [`features`] (inference, sharpness, smoothing,
+//! segmentation, edge graph) ← [`pipeline`] (stages) ← front ends (`cli`, `service`).
+//! [`io`] and [`data`] (synthetic shapes, datasets, metrics) sit beside the features.
+//! Every radius is in multiples of δ ([`core::spatial::delta`]).
 
-pub mod cli;
-pub mod cloud;
-pub mod dataset;
-pub mod edges;
-pub mod eval;
-pub mod grid;
-pub mod heightmap;
-pub mod infer;
+pub mod core;
+pub mod data;
+pub mod features;
 pub mod io;
-pub mod kernel;
-pub mod mesh;
-pub mod mls;
-pub mod normals;
-pub mod npy;
+pub mod local;
 pub mod pipeline;
-pub mod progress;
-pub mod representation;
-pub mod sampling;
-pub mod seed;
-pub mod segment;
+
+#[cfg(feature = "cli")]
+pub mod cli;
+#[cfg(feature = "service")]
 pub mod service;
-pub mod shapes;
-pub mod sharpness;
-pub mod smooth;
-pub mod spatial;
-pub mod submit;
-pub mod synth;

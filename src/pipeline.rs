@@ -1,19 +1,28 @@
 //! The data flow shared by the CLI, the service and the tests: a cloud passes through an
 //! ordered list of stages, each reading and writing named per-point attributes. A stage whose
-//! inputs are missing gets its prerequisite inserted (projection needs normals).
+//! inputs are missing gets its prerequisite inserted (smooth needs sharpness needs normals).
+//!
+//! [`Stage`] owns every parameter's default and range; the CLI parses its flags into a
+//! `Stage` and the API deserialises the same JSON. [`Run`] carries the cloud from stage to
+//! stage together with its k-d tree and δ, built once and rebuilt only after a stage moves
+//! points (`project`, `smooth`).
 
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-use crate::cloud::PointCloud;
-use crate::edges::{self, EdgeGraph, EdgeParams};
-use crate::mls::{Scratch, Surface};
-use crate::normals;
-use crate::progress::Progress;
-use crate::segment;
-use crate::smooth::{self, Field};
-use crate::spatial::{delta, KdTree};
+use crate::core::cloud::{AttrData, PointCloud};
+use crate::core::mls::{Scratch, Surface};
+use crate::core::normals;
+use crate::core::progress::Progress;
+use crate::core::spatial::{delta, KdTree};
+use crate::features::edges::{self, EdgeGraph, EdgeParams};
+use crate::features::field::Field;
+use crate::features::infer;
+use crate::features::segment;
+use crate::features::sharpness;
+use crate::features::smooth;
+use crate::local::representation::Cloud;
 
 /// Errors raised inside stages.
 #[derive(Debug, Error)]
@@ -21,22 +30,34 @@ pub enum PipelineError {
     /// The cloud is too small for the stage.
     #[error("stage '{stage}' needs at least {need} points, the cloud has {have}")]
     TooFewPoints {
+        /// Stage name.
         stage: &'static str,
+        /// Points the stage needs.
         need: usize,
+        /// Points the cloud has.
         have: usize,
     },
     /// A parameter is out of range.
-    #[error("stage '{stage}': {message}")]
+    #[error("stage '{stage}': {param} = {value}; use {range}")]
     BadParameter {
+        /// Stage name.
         stage: &'static str,
-        message: String,
+        /// Parameter name as in job specs (the CLI flag is `--` plus it, `_` as `-`).
+        param: &'static str,
+        /// The value given.
+        value: String,
+        /// The accepted range.
+        range: &'static str,
     },
+    /// The stage list is not a pipeline.
+    #[error("{0}")]
+    BadPipeline(String),
     /// The run was cancelled.
     #[error("cancelled")]
     Cancelled,
     /// A model could not be loaded or run.
     #[error(transparent)]
-    Model(#[from] crate::infer::InferError),
+    Model(#[from] infer::InferError),
 }
 
 impl PipelineError {
@@ -45,58 +66,75 @@ impl PipelineError {
         match self {
             PipelineError::TooFewPoints { .. } => "too-few-points",
             PipelineError::BadParameter { .. } => "bad-parameter",
+            PipelineError::BadPipeline(_) => "bad-pipeline",
             PipelineError::Cancelled => "cancelled",
             PipelineError::Model(_) => "model-error",
         }
     }
+
+    /// True for errors in the request (parameters, stage order), not in the run.
+    pub fn is_usage(&self) -> bool {
+        matches!(
+            self,
+            PipelineError::BadParameter { .. } | PipelineError::BadPipeline(_)
+        )
+    }
 }
 
-/// One pipeline stage with its parameters (radii in δ).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+/// One pipeline stage with its parameters (radii in δ). Missing JSON fields take the
+/// defaults below, which the CLI's flags share.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "service", derive(utoipa::ToSchema))]
 #[serde(tag = "stage", rename_all = "kebab-case", deny_unknown_fields)]
 pub enum Stage {
     /// Oriented PCA normals over `k` neighbours.
     Normals {
-        /// Neighbourhood size.
-        #[serde(default = "default_k")]
+        /// Neighbourhood size (3 to 512).
+        #[serde(default = "defaults::k")]
         k: usize,
     },
     /// Moves every point onto the MLS proxy surface of kernel radius `radius`·δ.
     Project {
-        /// Kernel radius in δ.
-        #[serde(default = "default_mls_radius")]
+        /// Kernel radius in δ, (0, 100].
+        #[serde(default = "defaults::mls_radius")]
         radius: f32,
     },
-    /// Per-point `sharpness` in [0,1] from a CNN on heightmaps of radius `radius`·δ.
+    /// Per-point `sharpness` in [0,1] from a CNN on neighbourhoods of radius `radius`·δ.
     Sharpness {
         /// Model name from models/manifest.json.
-        #[serde(default = "default_model")]
+        #[serde(default = "defaults::model")]
         model: String,
-        /// Heightmap radius in δ.
-        #[serde(default = "default_sharpness_radius")]
+        /// Neighbourhood radius in δ, (0, 50].
+        #[serde(default = "defaults::sharpness_radius")]
         radius: f32,
     },
     /// Feature-aware smoothing with radius `radius`·δ; appends points placed on sharp edges
     /// (`edge` = 1) after the input points. Computes sharpness first when it is missing.
     Smooth {
-        /// Smoothing radius R in δ.
-        #[serde(default = "default_smooth_radius")]
+        /// Smoothing radius R in δ, (0, 50].
+        #[serde(default = "defaults::smooth_radius")]
         radius: f32,
         /// How neighbours across edges are excluded.
         #[serde(default)]
         method: smooth::Method,
-        /// Smoothing passes.
-        #[serde(default = "default_iterations")]
+        /// Smoothing passes (1 to 20).
+        #[serde(default = "defaults::iterations")]
         iterations: usize,
         /// Place clones of near-edge points on the edges.
-        #[serde(default = "default_true")]
+        #[serde(default = "defaults::yes")]
         place_edges: bool,
         /// Surface fitted to each point's weighted neighbours.
         #[serde(default)]
         fit: smooth::Fit,
         /// Rings and spokes of the kernel's radial grid (4 to 64).
-        #[serde(default = "default_kernel_grid")]
+        #[serde(default = "defaults::kernel_grid")]
         grid: usize,
+        /// Barrier sharpness s_min in [0,1].
+        #[serde(default = "defaults::s_min")]
+        s_min: f32,
+        /// Sharpness model, used when the cloud has no `sharpness`.
+        #[serde(default = "defaults::model")]
+        model: String,
     },
     /// A `patch` id per point (0 = largest patch) from flood fill bounded by sharp edges.
     /// Computes sharpness first when it is missing.
@@ -104,34 +142,106 @@ pub enum Stage {
         /// Joining rule.
         #[serde(default)]
         method: segment::SegmentMethod,
+        /// Flood-fill radius in δ, (0, 50].
+        #[serde(default = "defaults::segment_radius")]
+        radius: f32,
+        /// Patches with fewer points are merged into their neighbours.
+        #[serde(default = "defaults::min_patch")]
+        min_patch: usize,
+        /// Sharpness model, used when the cloud has no `sharpness`.
+        #[serde(default = "defaults::model")]
+        model: String,
+    },
+    /// The edge graph of the sharp features (§3.3.4). Ends a pipeline: its result is a graph.
+    Edges {
+        /// Step length r_n in δ, (0, 20].
+        #[serde(default = "defaults::step")]
+        step: f32,
+        /// Sharpness threshold of edge points, (0, 1).
+        #[serde(default = "defaults::threshold")]
+        threshold: f32,
+        /// Sharpness model, used when the cloud has no `sharpness`.
+        #[serde(default = "defaults::model")]
+        model: String,
     },
 }
 
-fn default_smooth_radius() -> f32 {
-    smooth::DEFAULT_RADIUS
-}
-fn default_kernel_grid() -> usize {
-    smooth::KERNEL_GRID
-}
-fn default_iterations() -> usize {
-    smooth::DEFAULT_ITERATIONS
-}
-fn default_true() -> bool {
-    true
+/// The default of every stage parameter; the CLI's flags use the same functions.
+pub mod defaults {
+    use crate::core::{mls, normals};
+    use crate::features::{edges, segment, sharpness, smooth};
+
+    /// Normals: neighbours.
+    pub fn k() -> usize {
+        normals::DEFAULT_K
+    }
+    /// Project: MLS kernel radius in δ.
+    pub fn mls_radius() -> f32 {
+        mls::DEFAULT_RADIUS
+    }
+    /// The default sharpness model.
+    pub fn model() -> String {
+        sharpness::DEFAULT_MODEL.to_string()
+    }
+    /// Sharpness: neighbourhood radius in δ.
+    pub fn sharpness_radius() -> f32 {
+        sharpness::DEFAULT_RADIUS
+    }
+    /// Smooth: radius R in δ.
+    pub fn smooth_radius() -> f32 {
+        smooth::DEFAULT_RADIUS
+    }
+    /// Smooth: passes.
+    pub fn iterations() -> usize {
+        smooth::DEFAULT_ITERATIONS
+    }
+    /// Smooth: rings and spokes of the kernel grid.
+    pub fn kernel_grid() -> usize {
+        smooth::KERNEL_GRID
+    }
+    /// Smooth: barrier sharpness.
+    pub fn s_min() -> f32 {
+        smooth::S_MIN
+    }
+    /// Smooth: place points on edges.
+    pub fn yes() -> bool {
+        true
+    }
+    /// Segment: flood-fill radius in δ.
+    pub fn segment_radius() -> f32 {
+        segment::DEFAULT_RADIUS
+    }
+    /// Segment: smallest patch in points.
+    pub fn min_patch() -> usize {
+        segment::DEFAULT_MIN_PATCH
+    }
+    /// Edges: step length in δ.
+    pub fn step() -> f32 {
+        edges::DEFAULT_STEP
+    }
+    /// Edges: sharpness threshold.
+    pub fn threshold() -> f32 {
+        edges::DEFAULT_THRESHOLD
+    }
 }
 
-fn default_model() -> String {
-    crate::sharpness::DEFAULT_MODEL.to_string()
-}
-fn default_sharpness_radius() -> f32 {
-    crate::sharpness::DEFAULT_RADIUS
-}
-
-fn default_k() -> usize {
-    normals::DEFAULT_K
-}
-fn default_mls_radius() -> f32 {
-    crate::mls::DEFAULT_RADIUS
+fn check<T: PartialOrd + std::fmt::Display>(
+    stage: &'static str,
+    param: &'static str,
+    v: T,
+    ok: bool,
+    range: &'static str,
+) -> Result<(), PipelineError> {
+    if ok {
+        Ok(())
+    } else {
+        Err(PipelineError::BadParameter {
+            stage,
+            param,
+            value: v.to_string(),
+            range,
+        })
+    }
 }
 
 impl Stage {
@@ -143,33 +253,172 @@ impl Stage {
             Stage::Sharpness { .. } => "sharpness",
             Stage::Smooth { .. } => "smooth",
             Stage::Segment { .. } => "segment",
+            Stage::Edges { .. } => "edges",
+        }
+    }
+
+    /// The stage of `name` with every parameter at its default.
+    pub fn default_of(name: &str) -> Option<Stage> {
+        serde_json::from_value(serde_json::json!({ "stage": name })).ok()
+    }
+
+    /// Checks every parameter's range.
+    pub fn validate(&self) -> Result<(), PipelineError> {
+        let n = self.name();
+        let pos = |r: f32, max: f32| r > 0.0 && r <= max;
+        match self {
+            Stage::Normals { k } => check(n, "k", k, (3..=512).contains(k), "3 to 512"),
+            Stage::Project { radius } => {
+                check(n, "radius", radius, pos(*radius, 100.0), "(0, 100] δ")
+            }
+            Stage::Sharpness { radius, .. } => {
+                check(n, "radius", radius, pos(*radius, 50.0), "(0, 50] δ")
+            }
+            Stage::Smooth {
+                radius,
+                iterations,
+                grid,
+                s_min,
+                ..
+            } => {
+                check(n, "radius", radius, pos(*radius, 50.0), "(0, 50] δ")?;
+                let it = (1..=20).contains(iterations);
+                check(n, "iterations", iterations, it, "1 to 20")?;
+                let g = (4..=64).contains(grid);
+                check(n, "grid", grid, g, "4 to 64 rings and spokes")?;
+                check(n, "s_min", s_min, (0.0..=1.0).contains(s_min), "0 to 1")
+            }
+            Stage::Segment { radius, .. } => {
+                check(n, "radius", radius, pos(*radius, 50.0), "(0, 50] δ")
+            }
+            Stage::Edges {
+                step, threshold, ..
+            } => {
+                check(n, "step", step, pos(*step, 20.0), "(0, 20] δ")?;
+                let t = *threshold > 0.0 && *threshold < 1.0;
+                check(n, "threshold", threshold, t, "(0, 1)")
+            }
+        }
+    }
+
+    /// Checks a whole pipeline: at least one stage, every stage valid, `edges` only last.
+    pub fn validate_all(stages: &[Stage]) -> Result<(), PipelineError> {
+        if stages.is_empty() {
+            return Err(PipelineError::BadPipeline(
+                "the pipeline has no stages; name at least one".into(),
+            ));
+        }
+        for (i, s) in stages.iter().enumerate() {
+            s.validate()?;
+            if matches!(s, Stage::Edges { .. }) && i + 1 != stages.len() {
+                return Err(PipelineError::BadPipeline(
+                    "'edges' ends a pipeline (its result is a graph); move it last".into(),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// The sharpness model this stage reads, if any.
+    fn model(&self) -> Option<&str> {
+        match self {
+            Stage::Sharpness { model, .. }
+            | Stage::Smooth { model, .. }
+            | Stage::Segment { model, .. }
+            | Stage::Edges { model, .. } => Some(model),
+            _ => None,
         }
     }
 }
 
-/// Runs `stages` in order on `cloud`, inserting normals where a stage needs them.
-pub fn run(
-    cloud: &mut PointCloud,
-    stages: &[Stage],
-    progress: &Progress,
-) -> Result<(), PipelineError> {
-    for stage in stages {
+/// A model a run used: its manifest name and file checksum.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "service", derive(utoipa::ToSchema))]
+pub struct ModelUse {
+    /// Manifest name.
+    pub name: String,
+    /// SHA-256 of the ONNX file.
+    pub sha256: String,
+}
+
+/// The k-d tree and δ of the current positions.
+struct Index {
+    tree: KdTree,
+    delta: f32,
+}
+
+/// The tree and δ of `pos`, built into `slot` on first use.
+fn index<'a>(slot: &'a mut Option<Index>, pos: &[glam::Vec3]) -> &'a Index {
+    slot.get_or_insert_with(|| {
+        let tree = KdTree::new(pos);
+        let delta = delta(pos, &tree);
+        Index { tree, delta }
+    })
+}
+
+/// The cloud's normals, or an error naming the stage that needs them.
+fn normals_of<'a>(
+    cloud: &'a PointCloud,
+    stage: &'static str,
+) -> Result<&'a [glam::Vec3], PipelineError> {
+    cloud
+        .normals
+        .as_deref()
+        .ok_or(PipelineError::BadPipeline(format!(
+            "stage '{stage}' needs normals; add a 'normals' stage before it"
+        )))
+}
+
+/// A cloud on its way through the stages, with what the stages share.
+pub struct Run {
+    /// The cloud the stages read and write.
+    pub cloud: PointCloud,
+    /// The edge graph, once an `edges` stage ran.
+    pub graph: Option<EdgeGraph>,
+    /// Models the stages used, in first-use order.
+    pub models: Vec<ModelUse>,
+    index: Option<Index>,
+}
+
+impl Run {
+    /// Starts a run on `cloud`.
+    pub fn new(cloud: PointCloud) -> Self {
+        Run {
+            cloud,
+            graph: None,
+            models: Vec::new(),
+            index: None,
+        }
+    }
+
+    /// Replaces the positions (and normals); the tree and δ are rebuilt on next use.
+    fn moved(&mut self) {
+        self.index = None;
+    }
+
+    /// Runs one stage, inserting normals and sharpness where it needs them.
+    pub fn stage(&mut self, stage: &Stage, progress: &Progress) -> Result<(), PipelineError> {
+        stage.validate()?;
         if progress.is_cancelled() {
             return Err(PipelineError::Cancelled);
         }
+        // Smooth, segment and edges read the field: use the cloud's, else compute it.
+        if let (Some(m), false) = (stage.model(), matches!(stage, Stage::Sharpness { .. })) {
+            self.need(stage.name(), 8)?;
+            self.ensure_normals(progress)?;
+            if self.cloud.attribute("sharpness").is_none() {
+                self.sharpness(m, sharpness::DEFAULT_RADIUS, progress)?;
+            }
+        }
         match stage {
-            Stage::Normals { k } => compute_normals(cloud, *k, progress)?,
+            Stage::Normals { k } => self.normals(*k, progress)?,
             Stage::Project { radius } => {
-                if cloud.normals.is_none() {
-                    compute_normals(cloud, normals::DEFAULT_K, progress)?;
-                }
-                project(cloud, *radius, progress)?;
+                self.ensure_normals(progress)?;
+                self.project(*radius, progress)?;
             }
             Stage::Sharpness { model, radius } => {
-                if cloud.normals.is_none() {
-                    compute_normals(cloud, normals::DEFAULT_K, progress)?;
-                }
-                sharpness(cloud, model, *radius, progress)?;
+                self.ensure_normals(progress)?;
+                self.sharpness(model, *radius, progress)?;
             }
             Stage::Smooth {
                 radius,
@@ -178,263 +427,202 @@ pub fn run(
                 place_edges,
                 fit,
                 grid,
+                s_min,
+                ..
             } => {
                 let p = smooth::Params {
                     radius: *radius,
+                    s_min: *s_min,
                     method: *method,
                     iterations: *iterations,
                     place_edges: *place_edges,
                     fit: *fit,
                     grid: *grid,
-                    ..Default::default()
                 };
-                smooth_cloud(cloud, &p, progress)?;
+                self.smooth(&p, progress)?;
             }
-            Stage::Segment { method } => {
+            Stage::Segment {
+                method,
+                radius,
+                min_patch,
+                ..
+            } => {
                 let p = segment::SegmentParams {
                     method: *method,
+                    radius: *radius,
+                    min_patch: *min_patch,
                     ..Default::default()
                 };
-                segment_cloud(cloud, &p, progress)?;
+                let patch = self.with_field(progress, |f| segment::segment(f, &p, progress))?;
+                let _ = self.cloud.set_attribute("patch", AttrData::U32(patch));
+            }
+            Stage::Edges {
+                step, threshold, ..
+            } => {
+                let p = EdgeParams {
+                    step: *step,
+                    threshold: *threshold,
+                    ..Default::default()
+                };
+                let g = self.with_field(progress, |f| edges::extract(f, &p, progress))?;
+                self.graph = Some(g);
             }
         }
+        if progress.is_cancelled() {
+            return Err(PipelineError::Cancelled);
+        }
+        Ok(())
     }
-    if progress.is_cancelled() {
-        return Err(PipelineError::Cancelled);
+
+    fn need(&self, stage: &'static str, need: usize) -> Result<(), PipelineError> {
+        if self.cloud.len() < need {
+            return Err(PipelineError::TooFewPoints {
+                stage,
+                need,
+                have: self.cloud.len(),
+            });
+        }
+        Ok(())
     }
-    Ok(())
+
+    fn ensure_normals(&mut self, progress: &Progress) -> Result<(), PipelineError> {
+        if self.cloud.normals.is_none() {
+            self.normals(normals::DEFAULT_K, progress)?;
+        }
+        Ok(())
+    }
+
+    /// Computes oriented normals with `k` neighbours, replacing any present.
+    fn normals(&mut self, k: usize, progress: &Progress) -> Result<(), PipelineError> {
+        self.need("normals", 3)?;
+        let pos = &self.cloud.positions;
+        let tree = &index(&mut self.index, pos).tree;
+        let n = normals::compute(pos, tree, k, progress);
+        self.cloud.normals = Some(n);
+        Ok(())
+    }
+
+    /// Projects every point onto the MLS surface with kernel radius `radius`·δ.
+    fn project(&mut self, radius: f32, progress: &Progress) -> Result<(), PipelineError> {
+        self.need("project", 2)?;
+        let (pos, nrm) = (&self.cloud.positions, normals_of(&self.cloud, "project")?);
+        let Index { tree, delta } = index(&mut self.index, pos);
+        let surface = Surface::new(pos, nrm, tree, radius * delta);
+        let out: Vec<_> = progress.map_indexed(pos.len(), "project", |i| {
+            thread_local!(static S: std::cell::RefCell<Scratch> = std::cell::RefCell::new(Scratch::default()));
+            S.with(|s| {
+                let mut s = s.borrow_mut();
+                s.invalidate();
+                let pr = surface.project(pos[i], nrm[i], &mut s);
+                (pr.point, pr.normal)
+            })
+        });
+        if progress.is_cancelled() {
+            return Err(PipelineError::Cancelled);
+        }
+        let (p, n): (Vec<_>, Vec<_>) = out.into_par_iter().unzip();
+        self.cloud.positions = p;
+        self.cloud.normals = Some(n);
+        self.moved();
+        Ok(())
+    }
+
+    /// Adds the `sharpness` column from `model` with neighbourhoods of radius `radius`·δ.
+    fn sharpness(
+        &mut self,
+        model: &str,
+        radius: f32,
+        progress: &Progress,
+    ) -> Result<(), PipelineError> {
+        self.need("sharpness", 2)?;
+        let m = infer::cached(model)?;
+        if !self.models.iter().any(|u| u.name == m.entry.name) {
+            self.models.push(ModelUse {
+                name: m.entry.name.clone(),
+                sha256: m.entry.sha256.clone(),
+            });
+        }
+        let Index { tree, delta } = index(&mut self.index, &self.cloud.positions);
+        let c = Cloud {
+            positions: &self.cloud.positions,
+            normals: normals_of(&self.cloud, "sharpness")?,
+            tree,
+            delta: *delta,
+        };
+        let s = sharpness::compute(&c, &m, radius, progress)?;
+        if progress.is_cancelled() {
+            return Err(PipelineError::Cancelled);
+        }
+        // Lengths match by construction.
+        let _ = self.cloud.set_attribute("sharpness", AttrData::F32(s));
+        Ok(())
+    }
+
+    /// The cloud's `sharpness` column, clamped to [0,1].
+    fn sharpness_column(&self) -> Vec<f32> {
+        self.cloud
+            .attribute("sharpness")
+            .map(|a| (0..a.len()).map(|i| a.get_f32(i).clamp(0.0, 1.0)).collect())
+            .unwrap_or_default()
+    }
+
+    /// Runs `f` on the cloud's [`Field`]; fails with `Cancelled` if the run was.
+    fn with_field<T>(
+        &mut self,
+        progress: &Progress,
+        f: impl FnOnce(&Field) -> T,
+    ) -> Result<T, PipelineError> {
+        let s = self.sharpness_column();
+        let Index { tree, delta } = index(&mut self.index, &self.cloud.positions);
+        let field = Field {
+            positions: &self.cloud.positions,
+            normals: self.cloud.normals.as_deref().unwrap_or_default(),
+            sharpness: &s,
+            tree,
+            delta: *delta,
+        };
+        let out = f(&field);
+        if progress.is_cancelled() {
+            return Err(PipelineError::Cancelled);
+        }
+        Ok(out)
+    }
+
+    /// Smooths the cloud (§3.3) and appends the points placed on edges with `edge` = 1.
+    fn smooth(&mut self, p: &smooth::Params, progress: &Progress) -> Result<(), PipelineError> {
+        let mut s = self.sharpness_column();
+        let out = self.with_field(progress, |f| {
+            let graph = p
+                .method
+                .needs_graph()
+                .then(|| edges::extract(f, &EdgeParams::default(), progress));
+            smooth::smooth(f, p, graph.as_ref(), progress)
+        })?;
+        let cloud = &mut self.cloud;
+        let n0 = cloud.len();
+        let mut edge: Vec<u32> = match cloud.attribute("edge") {
+            Some(a) => (0..n0).map(|i| a.get_f32(i) as u32).collect(),
+            None => vec![0; n0],
+        };
+        cloud.positions = out.positions;
+        cloud.normals = Some(out.normals);
+        cloud.append(&out.edge_positions, &out.edge_normals);
+        s.extend_from_slice(&out.edge_sharpness);
+        edge.resize(cloud.len(), 1);
+        // Lengths match by construction.
+        let _ = cloud.set_attribute("sharpness", AttrData::F32(s));
+        let _ = cloud.set_attribute("edge", AttrData::U32(edge));
+        self.moved();
+        Ok(())
+    }
 }
 
-/// Computes oriented normals with `k` neighbours, replacing any present.
-pub fn compute_normals(
-    cloud: &mut PointCloud,
-    k: usize,
-    progress: &Progress,
-) -> Result<(), PipelineError> {
-    if !(3..=512).contains(&k) {
-        return Err(PipelineError::BadParameter {
-            stage: "normals",
-            message: format!("k = {k}; use 3 to 512"),
-        });
+/// Runs `stages` in order on `cloud`; returns the run (cloud, graph, models used).
+pub fn run(cloud: PointCloud, stages: &[Stage], progress: &Progress) -> Result<Run, PipelineError> {
+    Stage::validate_all(stages)?;
+    let mut r = Run::new(cloud);
+    for stage in stages {
+        r.stage(stage, progress)?;
     }
-    if cloud.len() < 3 {
-        return Err(PipelineError::TooFewPoints {
-            stage: "normals",
-            need: 3,
-            have: cloud.len(),
-        });
-    }
-    let tree = KdTree::new(&cloud.positions);
-    cloud.normals = Some(normals::compute(&cloud.positions, &tree, k, progress));
-    Ok(())
-}
-
-/// Projects every point onto the MLS surface with kernel radius `radius`·δ.
-pub fn project(
-    cloud: &mut PointCloud,
-    radius: f32,
-    progress: &Progress,
-) -> Result<(), PipelineError> {
-    if !(radius > 0.0 && radius <= 100.0) {
-        return Err(PipelineError::BadParameter {
-            stage: "project",
-            message: format!("radius = {radius}; use (0, 100] δ"),
-        });
-    }
-    if cloud.len() < 2 {
-        return Err(PipelineError::TooFewPoints {
-            stage: "project",
-            need: 2,
-            have: cloud.len(),
-        });
-    }
-    let tree = KdTree::new(&cloud.positions);
-    let d = delta(&cloud.positions, &tree);
-    let Some(nrm) = cloud.normals.as_deref() else {
-        return Err(PipelineError::BadParameter {
-            stage: "project",
-            message: "the cloud has no normals".into(),
-        });
-    };
-    let surface = Surface::new(&cloud.positions, nrm, &tree, radius * d);
-    let out: Vec<_> = progress.map_indexed(cloud.len(), "project", |i| {
-        thread_local!(static S: std::cell::RefCell<Scratch> = std::cell::RefCell::new(Scratch::default()));
-        S.with(|s| {
-            let mut s = s.borrow_mut();
-            s.invalidate();
-            let pr = surface.project(cloud.positions[i], nrm[i], &mut s);
-            (pr.point, pr.normal)
-        })
-    });
-    if progress.is_cancelled() {
-        return Err(PipelineError::Cancelled);
-    }
-    let (p, n): (Vec<_>, Vec<_>) = out.into_par_iter().unzip();
-    cloud.positions = p;
-    cloud.normals = Some(n);
-    Ok(())
-}
-
-/// Adds the `sharpness` column from model `model` with heightmaps of radius `radius`·δ.
-pub fn sharpness(
-    cloud: &mut PointCloud,
-    model: &str,
-    radius: f32,
-    progress: &Progress,
-) -> Result<(), PipelineError> {
-    if !(radius > 0.0 && radius <= 50.0) {
-        return Err(PipelineError::BadParameter {
-            stage: "sharpness",
-            message: format!("radius = {radius}; use (0, 50] δ"),
-        });
-    }
-    if cloud.len() < 2 {
-        return Err(PipelineError::TooFewPoints {
-            stage: "sharpness",
-            need: 2,
-            have: cloud.len(),
-        });
-    }
-    let m = crate::infer::cached(model)?;
-    let Some(nrm) = cloud.normals.as_deref() else {
-        return Err(PipelineError::BadParameter {
-            stage: "sharpness",
-            message: "the cloud has no normals".into(),
-        });
-    };
-    let s = crate::sharpness::compute(&cloud.positions, nrm, &m, radius, progress)?;
-    if progress.is_cancelled() {
-        return Err(PipelineError::Cancelled);
-    }
-    // Lengths match by construction.
-    let _ = cloud.set_attribute("sharpness", crate::cloud::AttrData::F32(s));
-    Ok(())
-}
-
-/// Adds normals, and the sharpness field of `model`, where the cloud lacks them; returns
-/// the sharpness column.
-pub fn ensure_sharpness(
-    cloud: &mut PointCloud,
-    model: &str,
-    stage: &'static str,
-    progress: &Progress,
-) -> Result<Vec<f32>, PipelineError> {
-    if cloud.len() < 8 {
-        return Err(PipelineError::TooFewPoints {
-            stage,
-            need: 8,
-            have: cloud.len(),
-        });
-    }
-    if cloud.normals.is_none() {
-        compute_normals(cloud, normals::DEFAULT_K, progress)?;
-    }
-    if cloud.attribute("sharpness").is_none() {
-        sharpness(cloud, model, crate::sharpness::DEFAULT_RADIUS, progress)?;
-    }
-    Ok(cloud
-        .attribute("sharpness")
-        .map(|a| (0..a.len()).map(|i| a.get_f32(i).clamp(0.0, 1.0)).collect())
-        .unwrap_or_default())
-}
-
-/// Runs `f` on the cloud's [`Field`] (positions, normals, `sharpness`, tree, δ), computing
-/// normals and sharpness first where missing; fails with `Cancelled` if the run was.
-fn with_field<T>(
-    cloud: &mut PointCloud,
-    stage: &'static str,
-    progress: &Progress,
-    f: impl FnOnce(&Field) -> T,
-) -> Result<(T, Vec<f32>), PipelineError> {
-    let s = ensure_sharpness(cloud, crate::sharpness::DEFAULT_MODEL, stage, progress)?;
-    let tree = KdTree::new(&cloud.positions);
-    let field = Field {
-        positions: &cloud.positions,
-        normals: cloud.normals.as_deref().unwrap_or_default(),
-        sharpness: &s,
-        tree: &tree,
-        delta: delta(&cloud.positions, &tree),
-    };
-    let out = f(&field);
-    if progress.is_cancelled() {
-        return Err(PipelineError::Cancelled);
-    }
-    Ok((out, s))
-}
-
-/// Smooths the cloud (§3.3) and appends the points placed on edges with `edge` = 1.
-pub fn smooth_cloud(
-    cloud: &mut PointCloud,
-    p: &smooth::Params,
-    progress: &Progress,
-) -> Result<(), PipelineError> {
-    if !(p.radius > 0.0 && p.radius <= 50.0) {
-        return Err(PipelineError::BadParameter {
-            stage: "smooth",
-            message: format!("radius = {}; use (0, 50] δ", p.radius),
-        });
-    }
-    if !(1..=20).contains(&p.iterations) {
-        return Err(PipelineError::BadParameter {
-            stage: "smooth",
-            message: format!("iterations = {}; use 1 to 20", p.iterations),
-        });
-    }
-    if !(4..=64).contains(&p.grid) {
-        return Err(PipelineError::BadParameter {
-            stage: "smooth",
-            message: format!("grid = {}; use 4 to 64 rings and spokes", p.grid),
-        });
-    }
-    let (out, mut s) = with_field(cloud, "smooth", progress, |f| {
-        let graph = p
-            .method
-            .needs_graph()
-            .then(|| edges::extract(f, &EdgeParams::default(), progress));
-        smooth::smooth(
-            f.positions,
-            f.normals,
-            f.sharpness,
-            f.delta,
-            p,
-            graph.as_ref(),
-            progress,
-        )
-    })?;
-    let n0 = cloud.len();
-    let mut edge: Vec<u32> = match cloud.attribute("edge") {
-        Some(a) => (0..n0).map(|i| a.get_f32(i) as u32).collect(),
-        None => vec![0; n0],
-    };
-    cloud.positions = out.positions;
-    cloud.normals = Some(out.normals);
-    cloud.append(&out.edge_positions, &out.edge_normals);
-    s.extend_from_slice(&out.edge_sharpness);
-    edge.resize(cloud.len(), 1);
-    // Lengths match by construction.
-    let _ = cloud.set_attribute("sharpness", crate::cloud::AttrData::F32(s));
-    let _ = cloud.set_attribute("edge", crate::cloud::AttrData::U32(edge));
-    Ok(())
-}
-
-/// Adds the `patch` column (§3.3.3).
-pub fn segment_cloud(
-    cloud: &mut PointCloud,
-    p: &segment::SegmentParams,
-    progress: &Progress,
-) -> Result<(), PipelineError> {
-    let (patch, _) = with_field(cloud, "segment", progress, |f| {
-        segment::segment(f, p, progress)
-    })?;
-    let _ = cloud.set_attribute("patch", crate::cloud::AttrData::U32(patch));
-    Ok(())
-}
-
-/// Extracts the edge graph (§3.3.4) of the cloud.
-pub fn edge_graph(
-    cloud: &mut PointCloud,
-    p: &EdgeParams,
-    progress: &Progress,
-) -> Result<EdgeGraph, PipelineError> {
-    Ok(with_field(cloud, "edges", progress, |f| edges::extract(f, p, progress))?.0)
+    Ok(r)
 }

@@ -3,7 +3,7 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-use crease::shapes;
+use crease::core::shapes;
 
 fn crease(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_crease"))
@@ -22,7 +22,7 @@ fn ok(args: &[&str]) -> String {
     String::from_utf8_lossy(&o.stdout).into_owned()
 }
 
-fn write_obj(path: &Path, m: &crease::mesh::TriMesh) {
+fn write_obj(path: &Path, m: &crease::core::mesh::TriMesh) {
     let mut s = String::new();
     for v in &m.vertices {
         s += &format!("v {} {} {}\n", v.x, v.y, v.z);
@@ -432,7 +432,7 @@ fn smooth_segment_and_edges_run_on_a_noisy_cube() {
     let out = read(&f.p("smooth.ply"));
     assert!(out.len() > input.len(), "no points were placed on edges");
     let edge = match out.attribute("edge").expect("edge column") {
-        crease::cloud::AttrData::U32(v) => v.clone(),
+        crease::core::cloud::AttrData::U32(v) => v.clone(),
         other => panic!("edge column {other:?}"),
     };
     assert!(edge[..input.len()].iter().all(|&e| e == 0));

@@ -1,7 +1,7 @@
 //! Property tests for every reader: arbitrary and mutated bytes never panic, and clouds
 //! round-trip exactly through each writer.
 
-use crease::cloud::{AttrData, PointCloud};
+use crease::core::cloud::{AttrData, PointCloud};
 use crease::io::{bin, obj, off, ply, stl, xyz, BinLayout};
 use glam::Vec3;
 use proptest::prelude::*;

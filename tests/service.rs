@@ -5,9 +5,9 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
+use crease::core::sampling::sample_uniform;
+use crease::core::shapes;
 use crease::io::ply;
-use crease::sampling::sample_uniform;
-use crease::shapes;
 use serde_json::Value;
 
 struct Server {
@@ -55,7 +55,7 @@ impl Drop for Server {
 fn cloud(n: usize) -> Vec<u8> {
     let c = sample_uniform(&shapes::icosphere(1.0, 4), n, 7);
     ply::to_bytes(
-        &crease::cloud::PointCloud::from_positions(c.positions),
+        &crease::core::cloud::PointCloud::from_positions(c.positions),
         false,
     )
 }
@@ -266,9 +266,10 @@ async fn crease_submit_exits_zero_only_on_success() {
             .count(),
         5_000
     );
+    // A parameter out of range is refused at upload (400), before it takes a queue slot.
     std::fs::write(&spec, r#"{"pipeline":[{"stage":"normals","k":1}]}"#).unwrap();
     let o = run(spec.to_str().unwrap(), "bad.ply");
-    assert_eq!(o.status.code(), Some(1));
+    assert_eq!(o.status.code(), Some(2));
     assert!(
         String::from_utf8_lossy(&o.stderr).contains("k = 1"),
         "{}",
@@ -654,4 +655,177 @@ async fn new_stages_run_through_the_same_api() {
     let sharp = out.attribute_f32("sharpness").expect("sharpness column");
     assert_eq!(sharp.len(), 3_000);
     assert!(sharp.iter().all(|v| (0.0..=1.0).contains(v)));
+}
+
+/// Runs `crease ARGS` and panics with its stderr when it fails.
+fn cli(args: &[&str]) {
+    let o = Command::new(env!("CARGO_BIN_EXE_crease"))
+        .args(args)
+        .output()
+        .unwrap();
+    assert!(
+        o.status.success(),
+        "{args:?}: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
+
+async fn result_bytes(s: &Server, id: &str, format: &str) -> Vec<u8> {
+    let r = client()
+        .get(format!("{}/v1/jobs/{id}/result?format={format}", s.url))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 200, "{id} {format}");
+    r.bytes().await.unwrap().to_vec()
+}
+
+#[tokio::test]
+async fn each_stage_gives_the_same_bytes_through_the_cli_and_the_api() {
+    let (_d, dir) = tmp();
+    let s = Server::start(&dir.join("data"), &["--workers", "1"], &[]);
+    let input = dir.join("in.ply");
+    let p = |name: &str| dir.join(name).to_str().unwrap().to_string();
+    let inp = p("in.ply");
+    cli(&[
+        "synth",
+        "cubes",
+        "-o",
+        &p("in.ply"),
+        "--points",
+        "4000",
+        "--noise",
+        "1",
+        "--seed",
+        "4",
+    ]);
+    let body = std::fs::read(&input).unwrap();
+    // Each stage with parameters away from their defaults: (CLI args, the API's JSON stage).
+    let cases: Vec<(Vec<&str>, &str)> = vec![
+        (
+            vec!["normals", "--k", "20"],
+            r#"{"stage":"normals","k":20}"#,
+        ),
+        (
+            vec![
+                "sharpness",
+                "--radius",
+                "6",
+                "--model",
+                "sharpness-hm-stn-cad",
+            ],
+            r#"{"stage":"sharpness","radius":6,"model":"sharpness-hm-stn-cad"}"#,
+        ),
+        (
+            vec![
+                "smooth",
+                "--radius",
+                "6",
+                "--iterations",
+                "1",
+                "--s-min",
+                "0.4",
+                "--grid",
+                "10",
+                "--fit",
+                "plane",
+            ],
+            r#"{"stage":"smooth","radius":6,"iterations":1,"s_min":0.4,"grid":10,"fit":"plane"}"#,
+        ),
+        (
+            vec![
+                "segment",
+                "--method",
+                "flood",
+                "--radius",
+                "3",
+                "--min-patch",
+                "10",
+            ],
+            r#"{"stage":"segment","method":"flood","radius":3,"min_patch":10}"#,
+        ),
+        (
+            vec!["edges", "--step", "2.5", "--threshold", "0.4"],
+            r#"{"stage":"edges","step":2.5,"threshold":0.4}"#,
+        ),
+    ];
+    for (i, (args, stage)) in cases.iter().enumerate() {
+        let graph = args[0] == "edges";
+        let out = p(&format!("cli{i}.{}", if graph { "obj" } else { "ply" }));
+        let mut a = vec![args[0], inp.as_str(), "-o", &out];
+        a.extend_from_slice(&args[1..]);
+        cli(&a);
+        let form = reqwest::multipart::Form::new()
+            .part("cloud", reqwest::multipart::Part::bytes(body.clone()))
+            .part(
+                "spec",
+                reqwest::multipart::Part::text(format!(r#"{{"pipeline":[{stage}]}}"#)),
+            );
+        let r = client()
+            .post(format!("{}/v1/jobs", s.url))
+            .multipart(form)
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status(), 202, "{stage}: {:?}", r.text().await);
+        let id = r.json::<Value>().await.unwrap()["id"]
+            .as_str()
+            .unwrap()
+            .to_string();
+        let j = wait_state(&s, &id, &["succeeded", "failed"], 300).await;
+        assert_eq!(j["state"], "succeeded", "{stage}: {j}");
+        let cli_out = std::fs::read(&out).unwrap();
+        if graph {
+            assert_eq!(cli_out, result_bytes(&s, &id, "obj").await, "{stage} (obj)");
+            cli(&[
+                args[0],
+                &p("in.ply"),
+                "-o",
+                &p("cli-graph.ply"),
+                "--step",
+                "2.5",
+                "--threshold",
+                "0.4",
+            ]);
+            let ply = std::fs::read(p("cli-graph.ply")).unwrap();
+            assert_eq!(ply, result_bytes(&s, &id, "ply").await, "{stage} (ply)");
+            let r = client()
+                .get(format!("{}/v1/jobs/{id}/result?format=xyz", s.url))
+                .send()
+                .await
+                .unwrap();
+            assert_eq!(r.status(), 400, "a graph has no xyz form");
+        } else {
+            assert!(
+                cli_out == result_bytes(&s, &id, "ply").await,
+                "{stage}: CLI and API outputs differ"
+            );
+        }
+    }
+}
+
+#[tokio::test]
+async fn readyz_names_the_models_that_do_not_load() {
+    let (_d, dir) = tmp();
+    let models = dir.join("models");
+    std::fs::create_dir_all(&models).unwrap();
+    std::fs::write(
+        models.join("manifest.json"),
+        r#"{"models":[{"name":"ghost","version":"1","file":"ghost.onnx","sha256":"00","representation":{}}]}"#,
+    )
+    .unwrap();
+    let s = Server::start(
+        &dir.join("data"),
+        &["--workers", "0"],
+        &[("CREASE_MODELS", models.to_str().unwrap())],
+    );
+    let r = client()
+        .get(format!("{}/readyz", s.url))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 503);
+    let p: Value = r.json().await.unwrap();
+    assert_eq!(p["code"], "not-ready");
+    assert!(p["detail"].as_str().unwrap().contains("model ghost"), "{p}");
 }

@@ -3,7 +3,7 @@
 use glam::Vec3;
 
 use super::BinLayout;
-use crate::cloud::{AttrData, PointCloud};
+use crate::core::cloud::{AttrData, PointCloud};
 
 /// Floats per record for `layout`.
 pub fn record_floats(layout: BinLayout) -> usize {

@@ -4,6 +4,8 @@
 //! the path-level functions add the file name to every error.
 
 pub mod bin;
+pub mod graph;
+pub mod npy;
 pub mod obj;
 pub mod off;
 pub mod ply;
@@ -14,8 +16,8 @@ use std::path::{Path, PathBuf};
 
 use thiserror::Error;
 
-use crate::cloud::{CloudError, NonFinitePolicy, PointCloud};
-use crate::mesh::TriMesh;
+use crate::core::cloud::{CloudError, NonFinitePolicy, PointCloud};
+use crate::core::mesh::TriMesh;
 
 /// Errors from reading or writing files.
 #[derive(Debug, Error)]
@@ -60,18 +62,9 @@ impl IoError {
 }
 
 /// Record layout of headerless `.bin` files.
-#[derive(
-    Debug,
-    Clone,
-    Copy,
-    PartialEq,
-    Eq,
-    Default,
-    clap::ValueEnum,
-    serde::Serialize,
-    serde::Deserialize,
-    utoipa::ToSchema,
-)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
+#[cfg_attr(feature = "service", derive(utoipa::ToSchema))]
 #[serde(rename_all = "lowercase")]
 pub enum BinLayout {
     /// x y z.

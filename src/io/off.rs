@@ -2,7 +2,7 @@
 
 use glam::Vec3;
 
-use crate::mesh::TriMesh;
+use crate::core::mesh::TriMesh;
 
 /// Parses OFF text; polygons are fanned into triangles.
 pub fn parse(bytes: &[u8]) -> Result<TriMesh, String> {

@@ -10,7 +10,7 @@ use ply_rs_bw::ply::{
     ScalarType,
 };
 
-use crate::cloud::{AttrData, PointCloud};
+use crate::core::cloud::{AttrData, PointCloud};
 
 /// What a PLY file holds: the vertex cloud and, for meshes, triangles (polygons fanned).
 #[derive(Debug, Clone, Default)]

@@ -4,7 +4,7 @@ use std::io::Cursor;
 
 use glam::Vec3;
 
-use crate::mesh::TriMesh;
+use crate::core::mesh::TriMesh;
 
 /// Parses ASCII or binary STL; identical vertices are merged by `stl_io`.
 pub fn parse(bytes: &[u8]) -> Result<TriMesh, String> {

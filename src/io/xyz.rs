@@ -4,7 +4,7 @@ use std::fmt::Write;
 
 use glam::Vec3;
 
-use crate::cloud::{AttrData, PointCloud};
+use crate::core::cloud::{AttrData, PointCloud};
 
 /// Parses text with 3, 6 or 7 numbers per line; `#` starts a comment line.
 pub fn parse(bytes: &[u8]) -> Result<PointCloud, String> {

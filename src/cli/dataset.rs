@@ -1,0 +1,98 @@
+//! `crease dataset`: training tensors (NPY) plus meta.json.
+
+use std::path::PathBuf;
+
+use super::args::check_counts;
+use super::CliError;
+use crate::core::progress::Progress;
+use crate::data::dataset::{self, DatasetSpec};
+use crate::local::representation::{Kind as Representation, Spec};
+
+/// Dataset purposes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum DatasetKind {
+    /// Sharpness-field models (§3.1-3.2).
+    Sharpness,
+}
+
+/// Arguments of `crease dataset`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// What the dataset is for.
+    #[arg(value_enum)]
+    kind: DatasetKind,
+    /// Output folder.
+    #[arg(short, long)]
+    output: PathBuf,
+    /// Neighbourhood representation.
+    #[arg(long, value_enum, default_value_t = Representation::Heightmap)]
+    representation: Representation,
+    /// Normal angles: sort each ring ascending (rotation invariant, §3.1.4).
+    #[arg(long)]
+    sorted: bool,
+    /// Points per sampled cloud.
+    #[arg(long, default_value_t = 20_000)]
+    points: usize,
+    /// Rows taken from each cloud.
+    #[arg(long, default_value_t = 1_000)]
+    per_cloud: usize,
+    /// Noise levels, σ in δ, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "0,1.5,3")]
+    noise: Vec<f32>,
+    /// Smallest neighbourhood radius, in δ.
+    #[arg(long, default_value_t = 2.0)]
+    radius_min: f32,
+    /// Largest neighbourhood radius, in δ.
+    #[arg(long, default_value_t = 9.0)]
+    radius_max: f32,
+    /// Side: heightmap pixels (default 64), or radial-grid rings and spokes (default 30).
+    #[arg(long)]
+    size: Option<usize>,
+    /// Random seed.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// CAD meshes to add to the synthetic shapes (ground truth from dihedral angles).
+    #[arg(long)]
+    mesh: Vec<PathBuf>,
+}
+
+/// Checks the settings and writes the dataset.
+pub fn run(a: Args, progress: &Progress) -> Result<(), CliError> {
+    let DatasetKind::Sharpness = a.kind;
+    let (rmin, rmax) = (a.radius_min, a.radius_max);
+    if !(rmin > 0.0 && rmin <= rmax && rmax <= 50.0) {
+        return Err(CliError::Usage(format!(
+            "--radius-min {rmin} --radius-max {rmax}: use 0 < min <= max <= 50 (in δ)"
+        )));
+    }
+    let size = a.size.unwrap_or(Spec::new(a.representation).size);
+    if !(8..=256).contains(&size) {
+        return Err(CliError::Usage(format!("--size {size}: use 8 to 256")));
+    }
+    if a.sorted && a.representation != Representation::NormalAngles {
+        return Err(CliError::Usage(
+            "--sorted applies to --representation normal-angles only".into(),
+        ));
+    }
+    check_counts(a.points, a.noise.iter().copied().fold(0.0, f32::max))?;
+    let spec = DatasetSpec {
+        representation: a.representation,
+        sorted: a.sorted,
+        points: a.points,
+        per_cloud: a.per_cloud,
+        noise: a.noise,
+        radius: (rmin, rmax),
+        size,
+        seed: a.seed,
+        meshes: a.mesh,
+    };
+    let meta = dataset::write(&spec, &a.output, progress)?;
+    println!(
+        "{}: {} rows from {} clouds (dataset {})",
+        a.output.display(),
+        meta.arrays["y"][0],
+        meta.sources.len(),
+        meta.dataset_id
+    );
+    Ok(())
+}

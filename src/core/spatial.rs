@@ -1,0 +1,120 @@
+//! k-d tree over point positions (kiddo v6): k-NN and fixed-radius queries, and δ.
+
+use std::num::NonZero;
+
+use glam::Vec3;
+use kiddo::{ImmutableKdTree, SquaredEuclidean};
+use rayon::prelude::*;
+
+/// A static k-d tree over a cloud's positions; items are point indices.
+pub struct KdTree {
+    tree: ImmutableKdTree<f32, 3>,
+    len: usize,
+}
+
+impl KdTree {
+    /// Builds the tree; positions must be finite (see [`crate::core::cloud::PointCloud::validate`]).
+    pub fn new(positions: &[Vec3]) -> Self {
+        let pts: Vec<[f32; 3]> = positions.iter().map(|p| p.to_array()).collect();
+        // new_from_slice only fails for more than u32::MAX items, which the readers reject.
+        let tree = ImmutableKdTree::new_from_slice(&pts).expect("point count fits in u32");
+        Self {
+            tree,
+            len: positions.len(),
+        }
+    }
+
+    /// Number of indexed points.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// True when no points are indexed.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// Indices and squared distances of the `k` nearest points to `q`, nearest first.
+    pub fn knn(&self, q: Vec3, k: usize) -> Vec<(u32, f32)> {
+        let Some(k) = NonZero::new(k.min(self.len)) else {
+            return Vec::new();
+        };
+        self.tree
+            .query(&q.to_array())
+            .nearest_n::<SquaredEuclidean<f32>>(k)
+            .execute()
+            .into_iter()
+            .map(|r| (r.item, r.distance))
+            .collect()
+    }
+
+    /// Appends to `out` the indices of all points within `radius` of `q`, unsorted.
+    pub fn within_into(&self, q: Vec3, radius: f32, out: &mut Vec<u32>) {
+        out.clear();
+        self.tree
+            .query(&q.to_array())
+            .within::<SquaredEuclidean<f32>>(radius * radius)
+            .unsorted()
+            .visit(|r| out.push(r.item));
+    }
+
+    /// Indices of all points within `radius` of `q`, unsorted.
+    pub fn within(&self, q: Vec3, radius: f32) -> Vec<u32> {
+        let mut out = Vec::new();
+        self.within_into(q, radius, &mut out);
+        out
+    }
+}
+
+/// δ: the median distance from a point to its nearest other point (input units).
+pub fn delta(positions: &[Vec3], tree: &KdTree) -> f32 {
+    if positions.len() < 2 {
+        return 0.0;
+    }
+    let mut d: Vec<f32> = positions
+        .par_iter()
+        .map(|p| tree.knn(*p, 2).get(1).map_or(0.0, |r| r.1.sqrt()))
+        .collect();
+    let mid = d.len() / 2;
+    let (_, m, _) = d.select_nth_unstable_by(mid, |a, b| a.total_cmp(b));
+    *m
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn delta_of_a_regular_grid_is_its_spacing() {
+        let pts: Vec<Vec3> = (0..400)
+            .map(|i| Vec3::new((i % 20) as f32 * 0.5, (i / 20) as f32 * 0.5, 0.0))
+            .collect();
+        let t = KdTree::new(&pts);
+        assert!((delta(&pts, &t) - 0.5).abs() < 1e-6);
+    }
+
+    #[test]
+    fn radius_query_matches_brute_force() {
+        let pts: Vec<Vec3> = (0..1000)
+            .map(|i| {
+                let f = i as f32;
+                Vec3::new(
+                    (f * 0.618).fract(),
+                    (f * 0.414).fract(),
+                    (f * 0.732).fract(),
+                )
+            })
+            .collect();
+        let t = KdTree::new(&pts);
+        let q = Vec3::splat(0.5);
+        let mut got = t.within(q, 0.2);
+        got.sort();
+        let want: Vec<u32> = (0..1000)
+            .filter(|&i| pts[i as usize].distance_squared(q) <= 0.04)
+            .collect();
+        assert_eq!(got, want);
+        let k = t.knn(q, 5);
+        assert_eq!(k.len(), 5);
+        assert!(k.windows(2).all(|w| w[0].1 <= w[1].1));
+    }
+}

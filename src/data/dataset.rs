@@ -1,0 +1,370 @@
+//! Training sets for the sharpness models (thesis §3.1.3.1, §3.2.2, §3.2.3): synthetic shapes
+//! and CAD meshes sampled at several densities and noise levels, with exact ground truth, turned
+//! into rows of a [`representation`](crate::local::representation) by the same code that inference
+//! uses. Written as NPY plus JSON.
+
+use std::path::{Path, PathBuf};
+
+use rand::seq::index::sample;
+use rand::Rng;
+use serde::Serialize;
+
+use crate::core::cloud::PointCloud;
+use crate::core::mesh::TriMesh;
+use crate::core::normals;
+use crate::core::progress::Progress;
+use crate::core::sampling::{self, SampleMethod};
+use crate::core::seed::{point_rng, run_rng};
+use crate::core::spatial::{delta, KdTree};
+use crate::data::synth::{self, Shape};
+use crate::io::IoError;
+use crate::local::representation::{self, Cloud, Kind, Spec};
+
+/// Version of the generator; bump when the contract or the sampling changes.
+pub const GENERATOR_VERSION: u32 = 1;
+
+/// The training shapes (the half-pipe is evaluation only and never used).
+pub const TRAINING_SHAPES: [Shape; 8] = [
+    Shape::Sphere,
+    Shape::Cylinder,
+    Shape::Cone,
+    Shape::Icosahedron,
+    Shape::Cubes,
+    Shape::Wedge1,
+    Shape::Wedge2,
+    Shape::Wedge3,
+];
+
+/// Settings of a dataset.
+#[derive(Debug, Clone, Serialize)]
+pub struct DatasetSpec {
+    /// Representation of the rows (left out of the JSON for heightmaps, so the ids of
+    /// datasets written before the field existed stay the same).
+    #[serde(skip_serializing_if = "is_heightmap")]
+    pub representation: Kind,
+    /// Normal angles: each ring sorted.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub sorted: bool,
+    /// Points per sampled cloud.
+    pub points: usize,
+    /// Heightmaps taken from each cloud.
+    pub per_cloud: usize,
+    /// Noise levels, σ in δ of the clean samples.
+    pub noise: Vec<f32>,
+    /// Radius range r, in δ of the (noisy) input, drawn uniformly per heightmap.
+    pub radius: (f32, f32),
+    /// Side k: image pixels, or rings and spokes.
+    pub size: usize,
+    /// Run seed.
+    pub seed: u64,
+    /// CAD meshes added to the synthetic shapes.
+    pub meshes: Vec<PathBuf>,
+}
+
+fn is_heightmap(k: &Kind) -> bool {
+    *k == Kind::Heightmap
+}
+
+impl DatasetSpec {
+    /// The representation of the rows.
+    pub fn representation(&self) -> Spec {
+        Spec {
+            kind: self.representation,
+            size: self.size,
+            sorted: self.sorted,
+        }
+    }
+}
+
+/// One sampled source cloud of the dataset.
+#[derive(Debug, Clone, Serialize)]
+pub struct SourceInfo {
+    /// Shape name or mesh file name.
+    pub source: String,
+    /// Noise σ in δ.
+    pub noise: f32,
+    /// Sampling method.
+    pub method: String,
+    /// δ of the clean samples.
+    pub delta_clean: f32,
+    /// δ of the noisy cloud (the unit of the radii).
+    pub delta_input: f32,
+    /// First row of this cloud in the arrays.
+    pub first: usize,
+    /// Rows from this cloud.
+    pub rows: usize,
+}
+
+/// The JSON written beside the arrays.
+#[derive(Debug, Clone, Serialize)]
+pub struct Metadata {
+    /// Representation name.
+    pub representation: &'static str,
+    /// Generator version.
+    pub generator_version: u32,
+    /// Dataset id: a hash of the spec.
+    pub dataset_id: String,
+    /// Settings.
+    pub spec: DatasetSpec,
+    /// Representation contract (copied into the manifest entry of a model trained on it).
+    pub contract: serde_json::Value,
+    /// Arrays and their shapes.
+    pub arrays: serde_json::Value,
+    /// Source clouds.
+    pub sources: Vec<SourceInfo>,
+}
+
+struct Source {
+    name: String,
+    clean: PointCloud,
+    features: Vec<synth::Feature>,
+    segments: bool,
+}
+
+fn sources(spec: &DatasetSpec, method: SampleMethod, seed: u64) -> Result<Vec<Source>, IoError> {
+    let mut out = Vec::new();
+    for (i, shape) in TRAINING_SHAPES.iter().enumerate() {
+        let (clean, features) =
+            synth::sample_shape_with(*shape, spec.points, seed ^ (i as u64 * 0x9e37), method);
+        out.push(Source {
+            name: format!("{shape:?}").to_lowercase(),
+            clean,
+            features,
+            segments: false,
+        });
+    }
+    for (i, path) in spec.meshes.iter().enumerate() {
+        let mesh: TriMesh = crate::io::read_mesh(path)?;
+        let s = seed ^ ((100 + i) as u64 * 0x9e37);
+        let clean = sampling::sample_mesh(&mesh, spec.points, s, method);
+        let features = synth::mesh_features(&mesh, synth::DIHEDRAL_DEGREES);
+        let name = path.file_name().map_or_else(
+            || path.display().to_string(),
+            |n| n.to_string_lossy().into_owned(),
+        );
+        out.push(Source {
+            name,
+            clean,
+            features,
+            segments: true,
+        });
+    }
+    Ok(out)
+}
+
+/// Rows of one dataset: representations, targets and radii (in δ).
+#[derive(Default)]
+pub struct Rows {
+    /// k·k values per row.
+    pub x: Vec<f32>,
+    /// Ground-truth sharpness per row.
+    pub y: Vec<f32>,
+    /// Radius of each row, in δ.
+    pub r: Vec<f32>,
+}
+
+/// Builds the dataset in memory.
+pub fn build(spec: &DatasetSpec, progress: &Progress) -> Result<(Rows, Vec<SourceInfo>), IoError> {
+    let mut rows = Rows::default();
+    let mut infos = Vec::new();
+    let repr = spec.representation();
+    for (m, method) in [SampleMethod::Uniform, SampleMethod::Poisson]
+        .into_iter()
+        .enumerate()
+    {
+        for src in sources(spec, method, spec.seed ^ (m as u64 + 1))? {
+            for (ni, &noise) in spec.noise.iter().enumerate() {
+                let mut cloud = src.clean.clone();
+                let d_clean = synth::attach_ground_truth(&mut cloud, &src.features, src.segments);
+                let gt = cloud
+                    .attribute_f32("sharpness_gt")
+                    .map(<[f32]>::to_vec)
+                    .unwrap_or_default();
+                let cseed = spec.seed
+                    ^ point_rng(spec.seed, (infos.len() * 31 + ni) as u64).random::<u64>();
+                sampling::add_normal_noise(&mut cloud, noise * d_clean, cseed);
+                // Inference sees noisy points with PCA normals and δ measured on them.
+                let tree = KdTree::new(&cloud.positions);
+                let nrm = normals::compute(
+                    &cloud.positions,
+                    &tree,
+                    normals::DEFAULT_K,
+                    &Progress::hidden(),
+                );
+                let d_in = delta(&cloud.positions, &tree);
+                let take = spec.per_cloud.min(cloud.len());
+                let mut pick = sample(&mut run_rng(cseed), cloud.len(), take).into_vec();
+                pick.sort_unstable();
+                let first = rows.y.len();
+                let c = Cloud {
+                    positions: &cloud.positions,
+                    normals: &nrm,
+                    tree: &tree,
+                    delta: d_in,
+                };
+                let surface = c.surface();
+                let maps: Vec<(Vec<f32>, f32)> =
+                    progress.map_indexed(pick.len(), "dataset: rows", |j| {
+                        let i = pick[j];
+                        let mut rng = point_rng(cseed, i as u64);
+                        let rad = rng.random_range(spec.radius.0..=spec.radius.1);
+                        let angle = rng.random_range(0.0..std::f32::consts::TAU);
+                        let mut out = vec![0f32; repr.len()];
+                        representation::build_into(
+                            &repr,
+                            &c,
+                            &surface,
+                            i,
+                            rad,
+                            angle,
+                            cseed,
+                            &mut representation::Scratch::default(),
+                            &mut out,
+                        );
+                        (out, rad)
+                    });
+                for ((map, rad), &i) in maps.into_iter().zip(&pick) {
+                    rows.x.extend(map);
+                    rows.y.push(gt[i]);
+                    rows.r.push(rad);
+                }
+                infos.push(SourceInfo {
+                    source: src.name.clone(),
+                    noise,
+                    method: format!("{method:?}").to_lowercase(),
+                    delta_clean: d_clean,
+                    delta_input: d_in,
+                    first,
+                    rows: rows.y.len() - first,
+                });
+            }
+        }
+    }
+    Ok((rows, infos))
+}
+
+fn dataset_id(spec: &DatasetSpec) -> String {
+    use std::hash::{Hash, Hasher};
+    let mut h = std::collections::hash_map::DefaultHasher::new();
+    serde_json::to_string(spec).unwrap_or_default().hash(&mut h);
+    GENERATOR_VERSION.hash(&mut h);
+    let prefix = match spec.representation {
+        Kind::Heightmap => "hm",
+        Kind::NormalAngles => "na",
+        Kind::RadialHeightmap => "rh",
+    };
+    format!("{prefix}-v{GENERATOR_VERSION}-{:016x}", h.finish())
+}
+
+/// Builds and writes `x.npy` [n,1,k,k], `y.npy` [n], `radius.npy` [n] and `meta.json` into `dir`.
+pub fn write(spec: &DatasetSpec, dir: &Path, progress: &Progress) -> Result<Metadata, IoError> {
+    std::fs::create_dir_all(dir).map_err(|source| IoError::Write {
+        path: dir.to_path_buf(),
+        source,
+    })?;
+    let (rows, sources) = build(spec, progress)?;
+    let n = rows.y.len();
+    let k = spec.size;
+    crate::io::write_atomic(
+        &dir.join("x.npy"),
+        &crate::io::npy::f32_bytes(&[n, 1, k, k], &rows.x),
+    )?;
+    crate::io::write_atomic(
+        &dir.join("y.npy"),
+        &crate::io::npy::f32_bytes(&[n], &rows.y),
+    )?;
+    crate::io::write_atomic(
+        &dir.join("radius.npy"),
+        &crate::io::npy::f32_bytes(&[n], &rows.r),
+    )?;
+    let repr = spec.representation();
+    let meta = Metadata {
+        representation: repr.name(),
+        generator_version: GENERATOR_VERSION,
+        dataset_id: dataset_id(spec),
+        spec: spec.clone(),
+        contract: repr.contract(),
+        arrays: serde_json::json!({"x": [n, 1, k, k], "y": [n], "radius": [n]}),
+        sources,
+    };
+    let json = serde_json::to_string_pretty(&meta).unwrap_or_default();
+    crate::io::write_atomic(&dir.join("meta.json"), json.as_bytes())?;
+    Ok(meta)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn small_dataset_is_deterministic_and_labelled() {
+        let spec = DatasetSpec {
+            representation: Kind::Heightmap,
+            sorted: false,
+            points: 3000,
+            per_cloud: 50,
+            noise: vec![0.0, 1.5],
+            radius: (2.0, 9.0),
+            size: 32,
+            seed: 3,
+            meshes: vec![],
+        };
+        let (a, infos) = build(&spec, &Progress::hidden()).unwrap();
+        assert_eq!(a.y.len(), 8 * 2 * 2 * 50);
+        assert_eq!(a.x.len(), a.y.len() * 32 * 32);
+        assert_eq!(infos.len(), 32);
+        assert!(a.r.iter().all(|r| (2.0..=9.0).contains(r)));
+        assert!(a.y.iter().all(|s| (0.0..=1.0).contains(s)));
+        assert!(a.y.iter().any(|s| *s > 0.5), "some rows near features");
+        // Sphere rows carry no sharpness.
+        assert!(a.y[..100].iter().all(|s| *s == 0.0));
+        let (b, _) = build(&spec, &Progress::hidden()).unwrap();
+        assert_eq!(a.x, b.x);
+        assert_eq!(a.y, b.y);
+    }
+
+    #[test]
+    fn a_sorted_normal_angles_dataset_holds_sorted_rings_of_angles() {
+        let spec = DatasetSpec {
+            representation: Kind::NormalAngles,
+            sorted: true,
+            points: 2000,
+            per_cloud: 20,
+            noise: vec![0.0],
+            radius: (3.0, 6.0),
+            size: 12,
+            seed: 5,
+            meshes: vec![],
+        };
+        let (a, _) = build(&spec, &Progress::hidden()).unwrap();
+        assert_eq!(a.x.len(), a.y.len() * 144);
+        assert!(a.x.iter().all(|v| (0.0..=std::f32::consts::PI).contains(v)));
+        assert!(a.x.chunks(12).all(|r| r.windows(2).all(|w| w[0] <= w[1])));
+        // Rows near features see bent normals, rows on the sphere hardly any.
+        let mean = |pick: &dyn Fn(f32) -> bool| {
+            let rows: Vec<&[f32]> =
+                a.x.chunks(144)
+                    .zip(&a.y)
+                    .filter(|(_, y)| pick(**y))
+                    .map(|(r, _)| r)
+                    .collect();
+            rows.iter()
+                .map(|r| r.iter().sum::<f32>() / 144.0)
+                .sum::<f32>()
+                / rows.len() as f32
+        };
+        let (sharp, flat) = (mean(&|y| y > 0.7), mean(&|y| y == 0.0));
+        assert!(
+            sharp > 3.0 * flat,
+            "sharp rows {sharp} rad, flat rows {flat} rad"
+        );
+        assert_ne!(
+            dataset_id(&spec),
+            dataset_id(&DatasetSpec {
+                sorted: false,
+                ..spec.clone()
+            })
+        );
+        assert!(dataset_id(&spec).starts_with("na-v"));
+    }
+}

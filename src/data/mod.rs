@@ -1,0 +1,6 @@
+//! Data generators beside the features: training shapes with exact ground truth, training
+//! datasets, and the evaluation metrics. Imports `core`, `local` and `io`.
+
+pub mod dataset;
+pub mod eval;
+pub mod synth;

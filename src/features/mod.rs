@@ -1,0 +1,9 @@
+//! Features computed from local representations: model inference, the sharpness field, and
+//! what reads it (smoothing, segmentation, the edge graph). Imports `core` and `local` only.
+
+pub mod edges;
+pub mod field;
+pub mod infer;
+pub mod segment;
+pub mod sharpness;
+pub mod smooth;

@@ -1,0 +1,96 @@
+//! Edge-graph writers: PLY with `vertex` and `edge` elements, OBJ with `l` polylines.
+
+use glam::Vec3;
+
+/// The arrays of an edge graph that the writers read.
+pub struct GraphView<'a> {
+    /// Vertex positions.
+    pub points: &'a [Vec3],
+    /// Vertex normals.
+    pub normals: &'a [Vec3],
+    /// Whether each vertex is a corner.
+    pub corner: &'a [bool],
+    /// Segments as vertex-index pairs.
+    pub edges: &'a [[u32; 2]],
+}
+
+/// PLY bytes: `vertex` (x y z nx ny nz corner) and `edge` (vertex1 vertex2).
+pub fn to_ply(g: &GraphView, ascii: bool) -> Vec<u8> {
+    use ply_rs_bw::ply::{
+        Addable, DefaultElement, ElementDef, Encoding, Header, PropertyDef, PropertyType,
+        ScalarType,
+    };
+    let mut h = Header::new();
+    h.encoding = if ascii {
+        Encoding::Ascii
+    } else {
+        Encoding::BinaryLittleEndian
+    };
+    h.comments.push("edge graph written by crease".into());
+    let mut v = ElementDef::new("vertex".into());
+    v.count = g.points.len();
+    for n in ["x", "y", "z", "nx", "ny", "nz"] {
+        v.properties.add(PropertyDef::new(
+            n.into(),
+            PropertyType::Scalar(ScalarType::Float),
+        ));
+    }
+    v.properties.add(PropertyDef::new(
+        "corner".into(),
+        PropertyType::Scalar(ScalarType::UChar),
+    ));
+    h.elements.add(v);
+    let mut e = ElementDef::new("edge".into());
+    e.count = g.edges.len();
+    for n in ["vertex1", "vertex2"] {
+        e.properties.add(PropertyDef::new(
+            n.into(),
+            PropertyType::Scalar(ScalarType::Int),
+        ));
+    }
+    h.elements.add(e);
+    let mut out = Vec::new();
+    // Writing to a Vec cannot fail.
+    let _ = ply_rs_bw::writer::Writer::<DefaultElement>::new().write_header(&mut out, &h);
+    for i in 0..g.points.len() {
+        let (p, n, c) = (g.points[i], g.normals[i], g.corner[i] as u8);
+        if ascii {
+            out.extend_from_slice(
+                format!("{} {} {} {} {} {} {c}\n", p.x, p.y, p.z, n.x, n.y, n.z).as_bytes(),
+            );
+        } else {
+            for x in p.to_array().into_iter().chain(n.to_array()) {
+                out.extend_from_slice(&x.to_le_bytes());
+            }
+            out.push(c);
+        }
+    }
+    for &[a, b] in g.edges {
+        if ascii {
+            out.extend_from_slice(format!("{a} {b}\n").as_bytes());
+        } else {
+            out.extend_from_slice(&(a as i32).to_le_bytes());
+            out.extend_from_slice(&(b as i32).to_le_bytes());
+        }
+    }
+    out
+}
+
+/// OBJ text: `v` lines, then one `l` polyline per chain of vertex indices.
+pub fn to_obj(g: &GraphView, chains: &[Vec<u32>]) -> String {
+    let mut s = String::from("# edge graph written by crease\n");
+    for p in g.points {
+        s += &format!("v {} {} {}\n", p.x, p.y, p.z);
+    }
+    for p in g.normals {
+        s += &format!("vn {} {} {}\n", p.x, p.y, p.z);
+    }
+    for run in chains {
+        s += "l";
+        for v in run {
+            s += &format!(" {}", v + 1);
+        }
+        s.push('\n');
+    }
+    s
+}

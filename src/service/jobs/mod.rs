@@ -1,0 +1,72 @@
+//! The job side of the service: the store and blob traits with their implementations, the
+//! event hub, metrics, and the workers. Knows nothing of HTTP.
+
+pub mod blob;
+pub mod events;
+pub mod metrics;
+pub mod store;
+pub mod worker;
+
+use std::collections::HashMap;
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use tokio::sync::Notify;
+
+use crate::core::progress::Progress;
+
+/// Service settings (see `crease serve --help`).
+#[derive(Debug, Clone)]
+pub struct Config {
+    /// Listen address.
+    pub addr: SocketAddr,
+    /// Folder for the job database, inputs and results.
+    pub data_dir: PathBuf,
+    /// Concurrent jobs (0 = accept only, for API-only replicas).
+    pub workers: usize,
+    /// Queued jobs beyond which uploads get 429.
+    pub queue_capacity: usize,
+    /// Largest accepted upload, bytes.
+    pub max_upload_bytes: u64,
+    /// Largest accepted cloud, points.
+    pub max_points: usize,
+    /// Wall-time limit of one job.
+    pub job_timeout: Duration,
+    /// How long ended jobs and their results are kept.
+    pub result_ttl: Duration,
+    /// Limit on non-streaming requests.
+    pub request_timeout: Duration,
+    /// Accepted bearer tokens; empty = no auth.
+    pub tokens: Vec<String>,
+    /// Whether /healthz and /readyz need a token.
+    pub auth_health: bool,
+    /// Whether /metrics needs a token.
+    pub auth_metrics: bool,
+}
+
+/// Shared state of the API and the workers.
+pub struct App {
+    /// Settings.
+    pub config: Config,
+    /// Job records.
+    pub store: Arc<dyn store::JobStore>,
+    /// Inputs and results.
+    pub blobs: Arc<dyn blob::BlobStore>,
+    /// SSE channels.
+    pub hub: events::Hub,
+    /// Metric handles.
+    pub metrics: metrics::Metrics,
+    /// Wakes idle workers when a job is queued.
+    pub wake: Notify,
+    /// Cancellation handles of running jobs.
+    pub running: Mutex<HashMap<String, Progress>>,
+}
+
+/// Milliseconds since the Unix epoch.
+pub fn now_ms() -> i64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_millis() as i64)
+}

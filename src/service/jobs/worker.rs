@@ -1,0 +1,304 @@
+//! The CPU worker pool: each worker claims the oldest queued job, runs its pipeline on a
+//! blocking thread (rayon inside), streams progress to SSE and the store, and records the end.
+//! A reaper removes ended jobs after the result TTL.
+
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use serde_json::json;
+use tokio::sync::mpsc;
+use tracing::Instrument;
+
+use super::blob::{BlobKey, BlobKind};
+use super::store::{JobFailure, JobRecord, JobState};
+use super::{now_ms, App};
+use crate::core::progress::Progress;
+use crate::pipeline::{self, PipelineError};
+
+/// Sets the queue-depth gauge from the store.
+pub async fn refresh_queue_depth(app: &App) {
+    if let Ok(n) = app.store.count(JobState::Queued).await {
+        app.metrics.queue_depth.set(n as i64);
+    }
+}
+
+/// Worker loop `n`: claim, run, repeat; sleeps until woken or for one second when idle.
+pub async fn run(app: Arc<App>, n: usize) {
+    loop {
+        match app.store.claim_next(now_ms()).await {
+            Ok(Some(job)) => {
+                refresh_queue_depth(&app).await;
+                app.metrics.workers_busy.inc();
+                let span = tracing::info_span!("job", id = %job.id, worker = n);
+                execute(&app, job).instrument(span).await;
+                app.metrics.workers_busy.dec();
+            }
+            Ok(None) => {
+                let _ = tokio::time::timeout(Duration::from_secs(1), app.wake.notified()).await;
+            }
+            Err(e) => {
+                tracing::error!(error = %e, "cannot claim a job");
+                tokio::time::sleep(Duration::from_secs(1)).await;
+            }
+        }
+    }
+}
+
+enum Outcome {
+    Done(Box<pipeline::Run>),
+    Failed(JobFailure),
+    Cancelled,
+}
+
+fn failure(code: &str, message: impl Into<String>) -> JobFailure {
+    JobFailure {
+        code: code.into(),
+        message: message.into(),
+    }
+}
+
+async fn execute(app: &Arc<App>, job: JobRecord) {
+    let started = Instant::now();
+    let Ok(uuid) = uuid::Uuid::parse_str(&job.id) else {
+        tracing::error!("stored job id is not a UUID");
+        return;
+    };
+    tracing::info!(
+        attempt = job.attempts,
+        points = job.input_points,
+        "job started"
+    );
+    app.hub
+        .publish(&job.id, job.attempts, "state", json!({"state": "running"}));
+    // Progress is reported under the pipeline stage's name, not the step inside it.
+    let current = Arc::new(std::sync::Mutex::new(String::new()));
+    let (tx, rx) = mpsc::unbounded_channel::<(String, f32)>();
+    let forwarder = tokio::spawn(forward_progress(
+        app.clone(),
+        job.id.clone(),
+        job.attempts,
+        rx,
+    ));
+    let progress = Progress::with_sink({
+        let current = current.clone();
+        Arc::new(move |_step: &str, f: f32| {
+            let stage = current.lock().map(|s| s.clone()).unwrap_or_default();
+            let _ = tx.send((stage, f));
+        })
+    });
+    app.running
+        .lock()
+        .unwrap_or_else(|p| p.into_inner())
+        .insert(job.id.clone(), progress.clone());
+    let outcome = match app.blobs.get(&BlobKey::new(BlobKind::Input, uuid)).await {
+        Err(e) => Outcome::Failed(failure("input-missing", e.to_string())),
+        Ok(bytes) => {
+            let (app2, stages, p2) = (app.clone(), job.spec.pipeline.clone(), progress.clone());
+            let task = tokio::task::spawn_blocking(move || {
+                run_stages(&app2, &bytes, &stages, &p2, &current)
+            });
+            match tokio::time::timeout(app.config.job_timeout, task).await {
+                Ok(Ok(o)) => o,
+                Ok(Err(e)) => Outcome::Failed(failure("stage-panicked", e.to_string())),
+                Err(_) => {
+                    progress.cancel();
+                    Outcome::Failed(failure(
+                        "job-timeout",
+                        format!(
+                            "the job ran longer than {}s; split the cloud or raise --job-timeout",
+                            app.config.job_timeout.as_secs()
+                        ),
+                    ))
+                }
+            }
+        }
+    };
+    app.running
+        .lock()
+        .unwrap_or_else(|p| p.into_inner())
+        .remove(&job.id);
+    // Flush progress before the final events, so `done` is the last event of the stream.
+    // A timed-out stage may still hold a sender, so the wait is bounded.
+    drop(progress);
+    let _ = tokio::time::timeout(Duration::from_secs(2), forwarder).await;
+    let (state, error, result_points) = match outcome {
+        Outcome::Done(run) => match store_result(app, uuid, &run).await {
+            Ok(n) => (JobState::Succeeded, None, Some(n as u64)),
+            Err(e) => (
+                JobState::Failed,
+                Some(failure("result-unwritable", e)),
+                None,
+            ),
+        },
+        Outcome::Failed(f) => (JobState::Failed, Some(f), None),
+        Outcome::Cancelled => (
+            JobState::Cancelled,
+            Some(failure("cancelled", "cancelled by a client")),
+            None,
+        ),
+    };
+    match app
+        .store
+        .finish(&job.id, state, error.as_ref(), result_points, now_ms())
+        .await
+    {
+        Ok(_) => {}
+        Err(e) => tracing::error!(error = %e, "cannot record the job's end"),
+    }
+    let names: Vec<&str> = job.spec.pipeline.iter().map(|s| s.name()).collect();
+    app.metrics
+        .job_duration
+        .with_label_values(&[&names.join(",")])
+        .observe(started.elapsed().as_secs_f64());
+    app.metrics
+        .jobs_finished
+        .with_label_values(&[state.as_str()])
+        .inc();
+    if state == JobState::Succeeded {
+        app.metrics.points_processed.inc_by(job.input_points);
+    }
+    tracing::info!(
+        state = state.as_str(),
+        secs = started.elapsed().as_secs_f64(),
+        "job ended"
+    );
+    app.hub.publish(
+        &job.id,
+        job.attempts,
+        "state",
+        json!({"state": state.as_str()}),
+    );
+    app.hub.publish(
+        &job.id,
+        job.attempts,
+        "done",
+        json!({"state": state.as_str(), "error": error}),
+    );
+}
+
+fn run_stages(
+    app: &App,
+    bytes: &[u8],
+    stages: &[pipeline::Stage],
+    progress: &Progress,
+    current: &std::sync::Mutex<String>,
+) -> Outcome {
+    let cloud = match crate::io::ply::parse(bytes) {
+        Ok(p) => p.cloud,
+        Err(e) => return Outcome::Failed(failure("input-corrupt", e)),
+    };
+    if let Err(e) = pipeline::Stage::validate_all(stages) {
+        return Outcome::Failed(failure(e.code(), e.to_string()));
+    }
+    let mut run = pipeline::Run::new(cloud);
+    for stage in stages {
+        if let Ok(mut c) = current.lock() {
+            *c = stage.name().to_string();
+        }
+        let t = Instant::now();
+        match run.stage(stage, progress) {
+            Ok(()) => {}
+            Err(PipelineError::Cancelled) => return Outcome::Cancelled,
+            Err(e) => return Outcome::Failed(failure(e.code(), e.to_string())),
+        }
+        app.metrics
+            .stage_duration
+            .with_label_values(&[stage.name()])
+            .observe(t.elapsed().as_secs_f64());
+    }
+    if progress.is_cancelled() {
+        return Outcome::Cancelled;
+    }
+    Outcome::Done(Box::new(run))
+}
+
+/// Stores the result (the cloud, or the edge graph as PLY and OBJ); returns its point count.
+async fn store_result(app: &App, uuid: uuid::Uuid, run: &pipeline::Run) -> Result<usize, String> {
+    let mut blobs = Vec::new();
+    let n = match &run.graph {
+        Some(g) => {
+            blobs.push((BlobKind::GraphObj, g.to_obj().into_bytes()));
+            blobs.push((BlobKind::Result, g.to_ply(false)));
+            g.points.len()
+        }
+        None => {
+            blobs.push((
+                BlobKind::Result,
+                crate::io::ply::to_bytes(&run.cloud, false),
+            ));
+            run.cloud.len()
+        }
+    };
+    // The PLY result goes last: its presence is what a download waits for.
+    for (kind, bytes) in blobs {
+        let ext = if kind == BlobKind::GraphObj {
+            "obj"
+        } else {
+            "ply"
+        };
+        let tmp = app.blobs.staging().join(format!("result-{uuid}.{ext}"));
+        tokio::fs::write(&tmp, bytes)
+            .await
+            .map_err(|e| e.to_string())?;
+        app.blobs
+            .put_file(&BlobKey::new(kind, uuid), &tmp)
+            .await
+            .map_err(|e| e.to_string())?;
+    }
+    Ok(n)
+}
+
+/// Publishes every progress update and writes the latest to the store at most 4 times a second.
+async fn forward_progress(
+    app: Arc<App>,
+    id: String,
+    attempt: u32,
+    mut rx: mpsc::UnboundedReceiver<(String, f32)>,
+) {
+    let mut last_write = Instant::now() - Duration::from_secs(1);
+    while let Some((stage, f)) = rx.recv().await {
+        app.hub.publish(
+            &id,
+            attempt,
+            "progress",
+            json!({"stage": stage, "progress": f}),
+        );
+        if last_write.elapsed() >= Duration::from_millis(250) || f >= 1.0 {
+            last_write = Instant::now();
+            if let Err(e) = app.store.set_progress(&id, &stage, f).await {
+                tracing::warn!(error = %e, "cannot record progress");
+            }
+        }
+    }
+}
+
+/// Deletes ended jobs, and their files, once older than the result TTL; runs every 30 s.
+pub async fn reaper(app: Arc<App>) {
+    loop {
+        let before = now_ms() - app.config.result_ttl.as_millis() as i64;
+        match app.store.expired(before).await {
+            Ok(ids) => {
+                for id in ids {
+                    remove_job(&app, &id).await;
+                }
+            }
+            Err(e) => tracing::warn!(error = %e, "cannot list expired jobs"),
+        }
+        tokio::time::sleep(Duration::from_secs(30)).await;
+    }
+}
+
+/// Deletes a job's record, files and event channel.
+pub async fn remove_job(app: &App, id: &str) {
+    if let Ok(uuid) = uuid::Uuid::parse_str(id) {
+        for kind in [BlobKind::Input, BlobKind::Result, BlobKind::GraphObj] {
+            if let Err(e) = app.blobs.delete(&BlobKey::new(kind, uuid)).await {
+                tracing::warn!(error = %e, "cannot delete a blob");
+            }
+        }
+    }
+    if let Err(e) = app.store.delete(id).await {
+        tracing::warn!(error = %e, "cannot delete a job");
+    }
+    app.hub.forget(id);
+}
