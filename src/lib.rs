@@ -7,6 +7,8 @@
 //! [`io`] and [`data`] (synthetic shapes, datasets, metrics) sit beside the features.
 //! Every radius is in multiples of δ ([`core::spatial::delta`]).
 
+#![warn(missing_docs)]
+
 pub mod core;
 pub mod data;
 pub mod features;

@@ -22,15 +22,21 @@ pub enum SubmitError {
     /// The server refused the request.
     #[error("server refused ({status}, {code}): {message}")]
     Rejected {
+        /// HTTP status.
         status: u16,
+        /// Stable error code.
         code: String,
+        /// What is wrong, and how to fix it.
         message: String,
     },
     /// The job ran and did not succeed.
     #[error("job {id} {state}: {message}")]
     JobFailed {
+        /// Job id.
         id: String,
+        /// The state it ended in.
         state: String,
+        /// What is wrong, and how to fix it.
         message: String,
     },
     /// The server could not be reached or broke off.

@@ -8,12 +8,18 @@ use thiserror::Error;
 pub enum CloudError {
     /// A coordinate is NaN or infinite.
     #[error("point {index} has a non-finite coordinate; remove it or pass --drop-non-finite")]
-    NonFinite { index: usize },
+    NonFinite {
+        /// Index of the first such point.
+        index: usize,
+    },
     /// A column's length does not match the number of points.
     #[error("attribute '{name}' has {got} values for {expected} points")]
     LengthMismatch {
+        /// Name.
         name: String,
+        /// What was expected.
         expected: usize,
+        /// What was found.
         got: usize,
     },
     /// The cloud has no points.

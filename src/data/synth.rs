@@ -57,9 +57,13 @@ pub enum Feature {
     Segment(Vec3, Vec3),
     /// An arc of the circle of radius `r` around the z axis at height `z`, φ ∈ [φ0, φ1].
     Arc {
+        /// Circle radius.
         r: f32,
+        /// Height of the circle.
         z: f32,
+        /// Start angle, radians.
         phi0: f32,
+        /// End angle, radians.
         phi1: f32,
     },
     /// A corner or apex.

@@ -17,19 +17,44 @@ pub enum InferError {
     Runtime(String),
     /// No manifest, or the model is not in it.
     #[error("model '{name}' is not in {manifest}; list models with `jq .models[].name {manifest}` or pass --model")]
-    UnknownModel { name: String, manifest: PathBuf },
+    UnknownModel {
+        /// Name.
+        name: String,
+        /// The manifest searched.
+        manifest: PathBuf,
+    },
     /// The manifest cannot be read.
     #[error("{path}: {message}; set CREASE_MODELS to the folder holding manifest.json")]
-    Manifest { path: PathBuf, message: String },
+    Manifest {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong, and how to fix it.
+        message: String,
+    },
     /// The model file is missing or does not match its checksum.
     #[error("{path}: {message}; restore it from git (git checkout models/) or retrain it (training/README.md)")]
-    ModelFile { path: PathBuf, message: String },
+    ModelFile {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong, and how to fix it.
+        message: String,
+    },
     /// Running the model failed.
     #[error("model '{name}': {message}")]
-    Run { name: String, message: String },
+    Run {
+        /// Name.
+        name: String,
+        /// What is wrong, and how to fix it.
+        message: String,
+    },
     /// The manifest's representation contract is not one this build can produce.
     #[error("model '{name}': {message}")]
-    Representation { name: String, message: String },
+    Representation {
+        /// Name.
+        name: String,
+        /// What is wrong, and how to fix it.
+        message: String,
+    },
 }
 
 /// A manifest entry (the fields inference needs).

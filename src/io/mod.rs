@@ -25,27 +25,43 @@ pub enum IoError {
     /// The file could not be opened or read.
     #[error("cannot read {path}: {source}")]
     Read {
+        /// The file.
         path: PathBuf,
+        /// The underlying error.
         source: std::io::Error,
     },
     /// The file could not be written.
     #[error("cannot write {path}: {source}")]
     Write {
+        /// The file.
         path: PathBuf,
+        /// The underlying error.
         source: std::io::Error,
     },
     /// The contents do not follow the format.
     #[error("{path}: {message}")]
-    Malformed { path: PathBuf, message: String },
+    Malformed {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong, and how to fix it.
+        message: String,
+    },
     /// The extension names no supported format.
     #[error("{path}: unsupported extension; use {expected}")]
     UnknownFormat {
+        /// The file.
         path: PathBuf,
+        /// What was expected.
         expected: &'static str,
     },
     /// The data read is not a valid cloud.
     #[error("{path}: {source}")]
-    Cloud { path: PathBuf, source: CloudError },
+    Cloud {
+        /// The file.
+        path: PathBuf,
+        /// The underlying error.
+        source: CloudError,
+    },
 }
 
 impl IoError {

@@ -24,7 +24,9 @@ pub enum ServeError {
     /// The data dir cannot be used.
     #[error("data dir {path}: {source}; pass a writable --data-dir")]
     DataDir {
+        /// The file.
         path: PathBuf,
+        /// The underlying error.
         source: std::io::Error,
     },
     /// The job store failed to open.
@@ -33,12 +35,11 @@ pub enum ServeError {
     /// The listen address is unavailable.
     #[error("cannot listen on {addr}: {source}; pick another --addr")]
     Bind {
+        /// The address.
         addr: SocketAddr,
+        /// The underlying error.
         source: std::io::Error,
     },
-    /// The token file cannot be read or is empty.
-    #[error("token file {path}: {message}")]
-    Tokens { path: PathBuf, message: String },
     /// Metrics registration failed.
     #[error("metrics: {0}")]
     Metrics(#[from] prometheus::Error),

@@ -26,7 +26,12 @@ pub struct Problem {
 pub enum ApiError {
     /// The request is malformed (bad cloud, spec, parameter).
     #[error("{message}")]
-    BadRequest { code: &'static str, message: String },
+    BadRequest {
+        /// Stable error code.
+        code: &'static str,
+        /// What is wrong, and how to fix it.
+        message: String,
+    },
     /// No job with that id.
     #[error("no job with id '{0}'; list jobs with GET /v1/jobs")]
     NotFound(String),

@@ -12,7 +12,12 @@ use thiserror::Error;
 pub enum BlobError {
     /// A file operation failed.
     #[error("blob {key}: {source}")]
-    Io { key: String, source: std::io::Error },
+    Io {
+        /// The blob key.
+        key: String,
+        /// The underlying error.
+        source: std::io::Error,
+    },
 }
 
 /// What a blob holds.
