@@ -216,7 +216,7 @@ def main():
         "outputs": {"sharpness": ["n", 1]},
         "representation": dict(meta["contract"], name=rep),
         "dataset_id": meta["dataset_id"],
-        "dataset_spec": meta["spec"],
+        "dataset_spec": repo_relative_spec(meta["spec"]),
         "seed": a.seed,
         "epochs": a.epochs,
         "best_epoch": best[2],
@@ -231,6 +231,14 @@ def main():
         f.write("\n")
     logging.info("wrote %s (%d parameters, %d bytes), val MSE %.5f vs all-zero %.5f",
                  onnx_path, params, os.path.getsize(onnx_path), mse, zero)
+
+
+def repo_relative_spec(spec):
+    """The dataset spec with mesh paths relative to the repository, so the manifest names no machine."""
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    out = dict(spec)
+    out["meshes"] = [os.path.relpath(os.path.abspath(m), root) for m in spec.get("meshes", [])]
+    return out
 
 
 if __name__ == "__main__":

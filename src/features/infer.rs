@@ -275,6 +275,28 @@ pub fn check_all() -> Vec<String> {
 mod tests {
     use super::*;
 
+    /// The manifest ships with the repository: no path in it may name this machine.
+    #[test]
+    fn regression_manifest_paths_are_relative_to_the_repository() {
+        fn walk(v: &serde_json::Value, bad: &mut Vec<String>) {
+            match v {
+                serde_json::Value::String(s) if Path::new(s).is_absolute() => bad.push(s.clone()),
+                serde_json::Value::Array(a) => a.iter().for_each(|x| walk(x, bad)),
+                serde_json::Value::Object(o) => o.values().for_each(|x| walk(x, bad)),
+                _ => {}
+            }
+        }
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/manifest.json");
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+        let mut bad = Vec::new();
+        walk(&v, &mut bad);
+        assert!(
+            bad.is_empty(),
+            "absolute paths in models/manifest.json: {bad:?}"
+        );
+    }
+
     /// Rust inference must match the PyTorch outputs stored beside each model.
     #[test]
     fn every_model_matches_its_golden_outputs() {
