@@ -319,11 +319,11 @@ impl Stage {
         Ok(())
     }
 
-    /// The sharpness model this stage reads, if any.
-    fn model(&self) -> Option<&str> {
+    /// The model that computes the field this stage reads when the cloud has none
+    /// (smooth, segment, edges).
+    fn field_model(&self) -> Option<&str> {
         match self {
-            Stage::Sharpness { model, .. }
-            | Stage::Smooth { model, .. }
+            Stage::Smooth { model, .. }
             | Stage::Segment { model, .. }
             | Stage::Edges { model, .. } => Some(model),
             _ => None,
@@ -403,7 +403,7 @@ impl Run {
             return Err(PipelineError::Cancelled);
         }
         // Smooth, segment and edges read the field: use the cloud's, else compute it.
-        if let (Some(m), false) = (stage.model(), matches!(stage, Stage::Sharpness { .. })) {
+        if let Some(m) = stage.field_model() {
             self.need(stage.name(), 8)?;
             self.ensure_normals(progress)?;
             if self.cloud.attribute("sharpness").is_none() {
@@ -453,7 +453,8 @@ impl Run {
                     min_patch: *min_patch,
                     ..Default::default()
                 };
-                let patch = self.with_field(progress, |f| segment::segment(f, &p, progress))?;
+                let s = self.sharpness_column();
+                let patch = self.with_field(&s, progress, |f| segment::segment(f, &p, progress))?;
                 let _ = self.cloud.set_attribute("patch", AttrData::U32(patch));
             }
             Stage::Edges {
@@ -464,7 +465,8 @@ impl Run {
                     threshold: *threshold,
                     ..Default::default()
                 };
-                let g = self.with_field(progress, |f| edges::extract(f, &p, progress))?;
+                let s = self.sharpness_column();
+                let g = self.with_field(&s, progress, |f| edges::extract(f, &p, progress))?;
                 self.graph = Some(g);
             }
         }
@@ -566,18 +568,18 @@ impl Run {
             .unwrap_or_default()
     }
 
-    /// Runs `f` on the cloud's [`Field`]; fails with `Cancelled` if the run was.
+    /// Runs `f` on the cloud's [`Field`] with sharpness `s`; fails with `Cancelled` if the run was.
     fn with_field<T>(
         &mut self,
+        s: &[f32],
         progress: &Progress,
         f: impl FnOnce(&Field) -> T,
     ) -> Result<T, PipelineError> {
-        let s = self.sharpness_column();
         let Index { tree, delta } = index(&mut self.index, &self.cloud.positions);
         let field = Field {
             positions: &self.cloud.positions,
             normals: self.cloud.normals.as_deref().unwrap_or_default(),
-            sharpness: &s,
+            sharpness: s,
             tree,
             delta: *delta,
         };
@@ -591,7 +593,7 @@ impl Run {
     /// Smooths the cloud (§3.3) and appends the points placed on edges with `edge` = 1.
     fn smooth(&mut self, p: &smooth::Params, progress: &Progress) -> Result<(), PipelineError> {
         let mut s = self.sharpness_column();
-        let out = self.with_field(progress, |f| {
+        let out = self.with_field(&s, progress, |f| {
             let graph = p
                 .method
                 .needs_graph()

@@ -64,9 +64,10 @@ impl StageIo {
         Ok(pipeline::run(cloud, &[stage], progress)?)
     }
 
-    /// Writes `cloud` to the output (binary PLY unless `--ascii`).
-    pub fn write(&self, cloud: &PointCloud) -> Result<(), CliError> {
-        write_plain(&self.output, cloud, self.ascii)
+    /// Runs `stage` on the input and writes the cloud (binary PLY unless `--ascii`).
+    pub fn apply(&self, stage: Stage, progress: &Progress) -> Result<(), CliError> {
+        let r = self.run(stage, progress)?;
+        write_plain(&self.output, &r.cloud, self.ascii)
     }
 }
 

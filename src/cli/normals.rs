@@ -17,6 +17,5 @@ pub struct Args {
 
 /// Runs the `normals` stage.
 pub fn run(a: Args, progress: &Progress) -> Result<(), CliError> {
-    let r = a.io.run(Stage::Normals { k: a.k }, progress)?;
-    a.io.write(&r.cloud)
+    a.io.apply(Stage::Normals { k: a.k }, progress)
 }

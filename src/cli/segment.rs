@@ -33,6 +33,5 @@ pub fn run(a: Args, progress: &Progress) -> Result<(), CliError> {
         min_patch: a.min_patch,
         model: a.model,
     };
-    let r = a.io.run(stage, progress)?;
-    a.io.write(&r.cloud)
+    a.io.apply(stage, progress)
 }

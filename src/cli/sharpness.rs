@@ -24,6 +24,5 @@ pub fn run(a: Args, progress: &Progress) -> Result<(), CliError> {
         model: a.model,
         radius: a.radius,
     };
-    let r = a.io.run(stage, progress)?;
-    a.io.write(&r.cloud)
+    a.io.apply(stage, progress)
 }

@@ -50,6 +50,5 @@ pub fn run(a: Args, progress: &Progress) -> Result<(), CliError> {
         s_min: a.s_min,
         model: a.model,
     };
-    let r = a.io.run(stage, progress)?;
-    a.io.write(&r.cloud)
+    a.io.apply(stage, progress)
 }

@@ -1,5 +1,7 @@
 //! Edge-graph writers: PLY with `vertex` and `edge` elements, OBJ with `l` polylines.
 
+use std::fmt::Write;
+
 use glam::Vec3;
 
 /// The arrays of an edge graph that the writers read.
@@ -80,15 +82,15 @@ pub fn to_ply(g: &GraphView, ascii: bool) -> Vec<u8> {
 pub fn to_obj(g: &GraphView, chains: &[Vec<u32>]) -> String {
     let mut s = String::from("# edge graph written by crease\n");
     for p in g.points {
-        s += &format!("v {} {} {}\n", p.x, p.y, p.z);
+        let _ = writeln!(s, "v {} {} {}", p.x, p.y, p.z);
     }
     for p in g.normals {
-        s += &format!("vn {} {} {}\n", p.x, p.y, p.z);
+        let _ = writeln!(s, "vn {} {} {}", p.x, p.y, p.z);
     }
     for run in chains {
         s += "l";
         for v in run {
-            s += &format!(" {}", v + 1);
+            let _ = write!(s, " {}", v + 1);
         }
         s.push('\n');
     }

@@ -171,8 +171,12 @@ fn shorthand(p: &str) -> Result<JobSpec, ApiError> {
         .map(str::trim)
         .filter(|s| !s.is_empty())
         .map(|name| {
-            serde_json::from_value::<Stage>(serde_json::json!({ "stage": name }))
-                .map_err(|e| ApiError::bad("invalid-spec", format!("pipeline stage '{name}': {e}")))
+            Stage::default_of(name).ok_or_else(|| {
+                ApiError::bad(
+                    "invalid-spec",
+                    format!("pipeline stage '{name}' does not exist; use normals, project, sharpness, smooth, segment or edges"),
+                )
+            })
         })
         .collect::<Result<Vec<_>, _>>()?;
     Ok(JobSpec { pipeline: stages })
@@ -562,20 +566,21 @@ async fn get_result(
     let graph = matches!(job.spec.pipeline.last(), Some(Stage::Edges { .. }));
     let kind = match (graph, fmt) {
         (true, ResultFormat::Obj) => BlobKind::GraphObj,
-        (true, ResultFormat::Ply) | (false, _) => BlobKind::Result,
+        (true, ResultFormat::Ply) => BlobKind::Result,
         (true, _) => {
             return Err(ApiError::bad(
                 "unsupported-format",
                 "an edge-graph result downloads as ?format=ply or ?format=obj",
             ))
         }
+        (false, ResultFormat::Obj) => {
+            return Err(ApiError::bad(
+                "unsupported-format",
+                "?format=obj is for edge-graph results; use ply, ply-ascii, bin or xyz",
+            ))
+        }
+        (false, _) => BlobKind::Result,
     };
-    if !graph && fmt == ResultFormat::Obj {
-        return Err(ApiError::bad(
-            "unsupported-format",
-            "?format=obj is for edge-graph results; use ply, ply-ascii, bin or xyz",
-        ));
-    }
     let bytes = app
         .blobs
         .get(&BlobKey::new(kind, uuid))
