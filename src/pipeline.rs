@@ -341,6 +341,17 @@ pub struct ModelUse {
     pub sha256: String,
 }
 
+/// What a run did: every stage with its parameters, prerequisites it inserted included, in
+/// run order, and the models it used.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "service", derive(utoipa::ToSchema))]
+pub struct RanWith {
+    /// Stages as run.
+    pub stages: Vec<Stage>,
+    /// Models used, in first-use order.
+    pub models: Vec<ModelUse>,
+}
+
 /// The k-d tree and δ of the current positions.
 struct Index {
     tree: KdTree,
@@ -375,8 +386,8 @@ pub struct Run {
     pub cloud: PointCloud,
     /// The edge graph, once an `edges` stage ran.
     pub graph: Option<EdgeGraph>,
-    /// Models the stages used, in first-use order.
-    pub models: Vec<ModelUse>,
+    /// The stages run so far and the models they used.
+    pub ran: RanWith,
     index: Option<Index>,
 }
 
@@ -386,7 +397,7 @@ impl Run {
         Run {
             cloud,
             graph: None,
-            models: Vec::new(),
+            ran: RanWith::default(),
             index: None,
         }
     }
@@ -408,6 +419,10 @@ impl Run {
             self.ensure_normals(progress)?;
             if self.cloud.attribute("sharpness").is_none() {
                 self.sharpness(m, sharpness::DEFAULT_RADIUS, progress)?;
+                self.ran.stages.push(Stage::Sharpness {
+                    model: m.to_string(),
+                    radius: sharpness::DEFAULT_RADIUS,
+                });
             }
         }
         match stage {
@@ -473,6 +488,7 @@ impl Run {
         if progress.is_cancelled() {
             return Err(PipelineError::Cancelled);
         }
+        self.ran.stages.push(stage.clone());
         Ok(())
     }
 
@@ -490,6 +506,9 @@ impl Run {
     fn ensure_normals(&mut self, progress: &Progress) -> Result<(), PipelineError> {
         if self.cloud.normals.is_none() {
             self.normals(normals::DEFAULT_K, progress)?;
+            self.ran.stages.push(Stage::Normals {
+                k: normals::DEFAULT_K,
+            });
         }
         Ok(())
     }
@@ -538,8 +557,8 @@ impl Run {
     ) -> Result<(), PipelineError> {
         self.need("sharpness", 2)?;
         let m = infer::cached(model)?;
-        if !self.models.iter().any(|u| u.name == m.entry.name) {
-            self.models.push(ModelUse {
+        if !self.ran.models.iter().any(|u| u.name == m.entry.name) {
+            self.ran.models.push(ModelUse {
                 name: m.entry.name.clone(),
                 sha256: m.entry.sha256.clone(),
             });
@@ -619,7 +638,7 @@ impl Run {
     }
 }
 
-/// Runs `stages` in order on `cloud`; returns the run (cloud, graph, models used).
+/// Runs `stages` in order on `cloud`; returns the run (cloud, graph, what ran).
 pub fn run(cloud: PointCloud, stages: &[Stage], progress: &Progress) -> Result<Run, PipelineError> {
     Stage::validate_all(stages)?;
     let mut r = Run::new(cloud);
@@ -627,4 +646,54 @@ pub fn run(cloud: PointCloud, stages: &[Stage], progress: &Progress) -> Result<R
         r.stage(stage, progress)?;
     }
     Ok(r)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::core::sampling::sample_uniform;
+    use crate::core::shapes;
+
+    #[test]
+    fn a_run_records_the_prerequisites_it_inserted_and_reuses_its_index_until_points_move() {
+        let c = sample_uniform(&shapes::icosphere(1.0, 3), 2_000, 1);
+        let bare = PointCloud::from_positions(c.positions);
+        let stages = [Stage::Project { radius: 3.0 }];
+        let r = run(bare, &stages, &Progress::hidden()).unwrap();
+        assert_eq!(
+            r.ran.stages,
+            vec![Stage::Normals { k: 30 }, Stage::Project { radius: 3.0 }]
+        );
+        assert!(r.ran.models.is_empty());
+        assert!(
+            r.index.is_none(),
+            "projection moved the points: the index is stale"
+        );
+        let mut r = Run::new(r.cloud);
+        r.stage(&Stage::Normals { k: 12 }, &Progress::hidden())
+            .unwrap();
+        assert!(
+            r.index.is_some(),
+            "normals keep the points, so the index stays"
+        );
+        assert_eq!(r.ran.stages, vec![Stage::Normals { k: 12 }]);
+    }
+
+    #[test]
+    fn edges_must_end_the_pipeline_and_ranges_are_checked_before_any_work() {
+        let e = Stage::default_of("edges").unwrap();
+        let n = Stage::default_of("normals").unwrap();
+        let err = Stage::validate_all(&[e.clone(), n.clone()]).unwrap_err();
+        assert_eq!(err.code(), "bad-pipeline");
+        assert!(Stage::validate_all(&[n, e]).is_ok());
+        let mut bad = Stage::default_of("smooth").unwrap();
+        if let Stage::Smooth { s_min, .. } = &mut bad {
+            *s_min = 2.0;
+        }
+        assert!(matches!(
+            bad.validate(),
+            Err(PipelineError::BadParameter { param: "s_min", .. })
+        ));
+        assert_eq!(Stage::validate_all(&[]).unwrap_err().code(), "bad-pipeline");
+    }
 }

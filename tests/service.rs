@@ -643,6 +643,17 @@ async fn new_stages_run_through_the_same_api() {
     let id = submit_ok(&s, "pipeline=sharpness", cloud(3_000)).await;
     let j = wait_state(&s, &id, &["succeeded", "failed"], 120).await;
     assert_eq!(j["state"], "succeeded", "{j}");
+    // The job records what it ran: the inserted normals, every parameter, the model's checksum.
+    let ran = &j["result"]["ran_with"];
+    assert_eq!(
+        ran["stages"][0],
+        serde_json::json!({"stage": "normals", "k": 30}),
+        "{j}"
+    );
+    assert_eq!(ran["stages"][1]["stage"], "sharpness", "{j}");
+    assert_eq!(ran["stages"][1]["radius"], 8.0, "{j}");
+    assert_eq!(ran["models"][0]["name"], "sharpness-hm-stn", "{j}");
+    assert_eq!(ran["models"][0]["sha256"], models[0]["sha256"], "{j}");
     let body = client()
         .get(format!("{}/v1/jobs/{id}/result", s.url))
         .send()

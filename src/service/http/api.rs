@@ -23,7 +23,7 @@ use super::auth;
 use super::error::{ApiError, Problem};
 use crate::core::cloud::NonFinitePolicy;
 use crate::io::{self, BinLayout};
-use crate::pipeline::Stage;
+use crate::pipeline::{RanWith, Stage};
 use crate::service::jobs::blob::{BlobKey, BlobKind};
 use crate::service::jobs::events::Event;
 use crate::service::jobs::store::{JobFailure, JobRecord, JobSpec, JobState};
@@ -58,6 +58,16 @@ pub struct CloudInfo {
     pub points: u64,
 }
 
+/// Facts about a job's result.
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
+pub struct ResultInfo {
+    /// Number of points (graph vertices for an edge graph).
+    pub points: u64,
+    /// Every stage as run, with all its parameters (prerequisites it inserted included),
+    /// and the models (name, sha256) used.
+    pub ran_with: Option<RanWith>,
+}
+
 /// A job as served.
 #[derive(Debug, Serialize, Deserialize, ToSchema)]
 pub struct JobView {
@@ -83,8 +93,8 @@ pub struct JobView {
     pub error: Option<JobFailure>,
     /// The uploaded cloud.
     pub input: CloudInfo,
-    /// The result cloud once succeeded.
-    pub result: Option<CloudInfo>,
+    /// The result once succeeded.
+    pub result: Option<ResultInfo>,
     /// Related URLs.
     pub links: JobLinks,
 }
@@ -132,7 +142,10 @@ fn view(j: &JobRecord) -> JobView {
         input: CloudInfo {
             points: j.input_points,
         },
-        result: j.result_points.map(|points| CloudInfo { points }),
+        result: j.result_points.map(|points| ResultInfo {
+            points,
+            ran_with: j.ran_with.clone(),
+        }),
         links: JobLinks {
             events: format!("{base}/events"),
             result: format!("{base}/result"),
@@ -383,6 +396,7 @@ async fn submit_job(
         progress: 0.0,
         input_points: points as u64,
         result_points: None,
+        ran_with: None,
         error: None,
         idempotency_key: key,
         created_ms: now_ms(),
@@ -478,7 +492,7 @@ async fn delete_job(
             };
             if app
                 .store
-                .finish(&job.id, JobState::Cancelled, Some(&f), None, now_ms())
+                .finish(&job.id, JobState::Cancelled, Some(&f), None, None, now_ms())
                 .await?
             {
                 app.metrics

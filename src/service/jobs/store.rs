@@ -16,7 +16,7 @@ use sqlx::Row;
 use thiserror::Error;
 use utoipa::ToSchema;
 
-use crate::pipeline::Stage;
+use crate::pipeline::{RanWith, Stage};
 
 /// Errors from the job store.
 #[derive(Debug, Error)]
@@ -118,6 +118,9 @@ pub struct JobRecord {
     pub input_points: u64,
     /// Result point count once succeeded.
     pub result_points: Option<u64>,
+    /// The stages (with every parameter, inserted prerequisites included) and models the
+    /// job ran with, once succeeded.
+    pub ran_with: Option<RanWith>,
     /// Error once failed or cancelled.
     pub error: Option<JobFailure>,
     /// Client's Idempotency-Key, if any.
@@ -161,6 +164,7 @@ pub trait JobStore: Send + Sync {
         state: JobState,
         error: Option<&JobFailure>,
         result_points: Option<u64>,
+        ran_with: Option<&RanWith>,
         now_ms: i64,
     ) -> Result<bool, StoreError>;
     /// Deletes a job record.
@@ -198,10 +202,14 @@ const SCHEMA: &str = "CREATE TABLE IF NOT EXISTS jobs (
 CREATE INDEX IF NOT EXISTS jobs_state ON jobs(state, seq);
 CREATE TABLE IF NOT EXISTS health (k INTEGER PRIMARY KEY, at INTEGER NOT NULL);";
 
+/// Schema changes after [`SCHEMA`], in order; `PRAGMA user_version` counts those applied, so a
+/// data dir written by an older binary is brought up to date at start-up.
+const MIGRATIONS: &[&str] = &["ALTER TABLE jobs ADD COLUMN ran_with TEXT"];
+
 /// The job columns, as a literal so every query stays a literal string.
 macro_rules! cols {
     () => {
-        "id, state, spec, stage, progress, input_points, result_points, error_code, error_message, idempotency_key, created_ms, started_ms, finished_ms, attempts"
+        "id, state, spec, stage, progress, input_points, result_points, ran_with, error_code, error_message, idempotency_key, created_ms, started_ms, finished_ms, attempts"
     };
 }
 
@@ -221,6 +229,21 @@ impl SqliteStore {
         for stmt in SCHEMA.split(';').map(str::trim).filter(|s| !s.is_empty()) {
             sqlx::query(stmt).execute(&pool).await?;
         }
+        let version: i64 = sqlx::query_scalar("PRAGMA user_version")
+            .fetch_one(&pool)
+            .await?;
+        for (i, m) in MIGRATIONS.iter().enumerate().skip(version.max(0) as usize) {
+            let mut tx = pool.begin().await?;
+            sqlx::query(*m).execute(&mut *tx).await?;
+            // PRAGMA takes no bind parameters; the value is our own counter.
+            sqlx::query(sqlx::AssertSqlSafe(format!(
+                "PRAGMA user_version = {}",
+                i + 1
+            )))
+            .execute(&mut *tx)
+            .await?;
+            tx.commit().await?;
+        }
         Ok(Self { pool })
     }
 }
@@ -231,6 +254,7 @@ fn decode(row: &SqliteRow) -> Result<JobRecord, StoreError> {
     let spec: String = row.try_get("spec")?;
     let code: Option<String> = row.try_get("error_code")?;
     let message: Option<String> = row.try_get("error_message")?;
+    let ran_with: Option<String> = row.try_get("ran_with")?;
     Ok(JobRecord {
         id: row.try_get("id")?,
         state: state.parse().map_err(corrupt)?,
@@ -241,6 +265,9 @@ fn decode(row: &SqliteRow) -> Result<JobRecord, StoreError> {
         result_points: row
             .try_get::<Option<i64>, _>("result_points")?
             .map(|v| v as u64),
+        ran_with: ran_with
+            .map(|t| serde_json::from_str(&t).map_err(|e| corrupt(e.to_string())))
+            .transpose()?,
         error: code.map(|code| JobFailure {
             code,
             message: message.unwrap_or_default(),
@@ -359,10 +386,15 @@ impl JobStore for SqliteStore {
         state: JobState,
         error: Option<&JobFailure>,
         result_points: Option<u64>,
+        ran_with: Option<&RanWith>,
         now_ms: i64,
     ) -> Result<bool, StoreError> {
+        let ran_with = ran_with
+            .map(serde_json::to_string)
+            .transpose()
+            .map_err(|e| StoreError::Corrupt(e.to_string()))?;
         let r = sqlx::query(
-            "UPDATE jobs SET state = ?, error_code = ?, error_message = ?, result_points = ?, finished_ms = ?,
+            "UPDATE jobs SET state = ?, error_code = ?, error_message = ?, result_points = ?, ran_with = ?, finished_ms = ?,
              progress = CASE WHEN ? = 'succeeded' THEN 1 ELSE progress END
              WHERE id = ? AND state IN ('queued', 'running')",
         )
@@ -370,6 +402,7 @@ impl JobStore for SqliteStore {
         .bind(error.map(|e| e.code.clone()))
         .bind(error.map(|e| e.message.clone()))
         .bind(result_points.map(|v| v as i64))
+        .bind(ran_with)
         .bind(now_ms)
         .bind(state.as_str())
         .bind(id)
@@ -427,6 +460,7 @@ mod tests {
             progress: 0.0,
             input_points: 10,
             result_points: None,
+            ran_with: None,
             error: None,
             idempotency_key: key.map(String::from),
             created_ms: 1,
@@ -456,16 +490,51 @@ mod tests {
         let a = s.claim_next(6).await.unwrap().unwrap();
         assert_eq!((a.id.as_str(), a.attempts), ("a", 2));
         assert!(s
-            .finish("a", JobState::Succeeded, None, Some(10), 7)
+            .finish("a", JobState::Succeeded, None, Some(10), None, 7)
             .await
             .unwrap());
         assert!(
-            !s.finish("a", JobState::Failed, None, None, 8)
+            !s.finish("a", JobState::Failed, None, None, None, 8)
                 .await
                 .unwrap(),
             "ended jobs stay ended"
         );
         assert_eq!(s.expired(8).await.unwrap(), vec!["a".to_string()]);
         assert_eq!(s.count(JobState::Queued).await.unwrap(), 1);
+    }
+
+    #[tokio::test]
+    async fn a_data_dir_of_the_first_schema_migrates_and_keeps_its_jobs() {
+        let dir = tempfile::tempdir().unwrap();
+        {
+            // What a binary before the `ran_with` column wrote.
+            let opts = SqliteConnectOptions::new()
+                .filename(dir.path().join("jobs.sqlite"))
+                .create_if_missing(true);
+            let pool = SqlitePoolOptions::new().connect_with(opts).await.unwrap();
+            for stmt in SCHEMA.split(';').map(str::trim).filter(|s| !s.is_empty()) {
+                sqlx::query(stmt).execute(&pool).await.unwrap();
+            }
+            sqlx::query("INSERT INTO jobs (id, state, spec, input_points, created_ms) VALUES ('old', 'queued', '{\"pipeline\":[{\"stage\":\"normals\"}]}', 5, 1)")
+                .execute(&pool)
+                .await
+                .unwrap();
+            pool.close().await;
+        }
+        let s = SqliteStore::open(dir.path()).await.unwrap();
+        let old = s.get("old").await.unwrap().expect("the old job survives");
+        assert_eq!((old.input_points, old.ran_with), (5, None));
+        let ran = RanWith {
+            stages: vec![Stage::Normals { k: 30 }],
+            models: vec![],
+        };
+        assert!(s
+            .finish("old", JobState::Succeeded, None, Some(5), Some(&ran), 2)
+            .await
+            .unwrap());
+        drop(s);
+        // Opening again applies nothing twice.
+        let s = SqliteStore::open(dir.path()).await.unwrap();
+        assert_eq!(s.get("old").await.unwrap().unwrap().ran_with, Some(ran));
     }
 }

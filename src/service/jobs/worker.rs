@@ -121,9 +121,9 @@ async fn execute(app: &Arc<App>, job: JobRecord) {
     // A timed-out stage may still hold a sender, so the wait is bounded.
     drop(progress);
     let _ = tokio::time::timeout(Duration::from_secs(2), forwarder).await;
-    let (state, error, result_points) = match outcome {
+    let (state, error, result) = match outcome {
         Outcome::Done(run) => match store_result(app, uuid, &run).await {
-            Ok(n) => (JobState::Succeeded, None, Some(n as u64)),
+            Ok(n) => (JobState::Succeeded, None, Some((n as u64, run.ran))),
             Err(e) => (
                 JobState::Failed,
                 Some(failure("result-unwritable", e)),
@@ -137,9 +137,20 @@ async fn execute(app: &Arc<App>, job: JobRecord) {
             None,
         ),
     };
+    let (result_points, ran_with) = match &result {
+        Some((n, ran)) => (Some(*n), Some(ran)),
+        None => (None, None),
+    };
     match app
         .store
-        .finish(&job.id, state, error.as_ref(), result_points, now_ms())
+        .finish(
+            &job.id,
+            state,
+            error.as_ref(),
+            result_points,
+            ran_with,
+            now_ms(),
+        )
         .await
     {
         Ok(_) => {}
