@@ -274,3 +274,38 @@ fn the_layer_check_catches_an_upward_import() {
     );
     assert_eq!(grouped, vec!["features::smooth", "features"]);
 }
+
+#[test]
+fn only_the_job_lifecycle_writes_job_records_job_metrics_and_events() {
+    let writes = [
+        ".hub.publish(",
+        ".store.insert(",
+        ".store.claim_next(",
+        ".store.set_progress(",
+        ".store.finish(",
+        ".store.delete(",
+        ".store.requeue_running(",
+        "metrics.jobs_",
+        "metrics.queue_depth",
+        "metrics.workers_busy",
+        "metrics.stage_duration",
+        "metrics.job_duration",
+        "metrics.points_processed",
+    ];
+    let mut bad = Vec::new();
+    for s in sources() {
+        if !s.module.starts_with("service") || s.module == "service::jobs::lifecycle" {
+            continue;
+        }
+        for w in writes {
+            if s.main.contains(w) {
+                bad.push(format!("{} calls {w}", s.module));
+            }
+        }
+    }
+    assert!(
+        bad.is_empty(),
+        "job writes outside service::jobs::lifecycle:\n{}",
+        bad.join("\n")
+    );
+}

@@ -165,15 +165,7 @@ pub fn read_cloud(path: &Path, opts: &ReadOptions) -> Result<PointCloud, IoError
         expected: CLOUD_FORMATS,
     })?;
     let bytes = read_bytes(path)?;
-    let mut cloud = match fmt {
-        Format::Ply => ply::parse(&bytes).map(|p| p.cloud),
-        Format::Bin => bin::parse(&bytes, opts.layout),
-        Format::Xyz => xyz::parse(&bytes),
-        Format::Obj | Format::Off | Format::Stl => {
-            parse_mesh(fmt, &bytes).map(|m| PointCloud::from_positions(m.vertices))
-        }
-    }
-    .map_err(malformed(path))?;
+    let mut cloud = decode_cloud(fmt, &bytes, opts.layout).map_err(malformed(path))?;
     cloud
         .validate(opts.non_finite)
         .map_err(|source| IoError::Cloud {
@@ -235,14 +227,35 @@ pub fn write_cloud(path: &Path, cloud: &PointCloud, opts: &WriteOptions) -> Resu
         path: path.to_path_buf(),
         expected: CLOUD_FORMATS,
     })?;
-    let bytes = match fmt {
+    let bytes = encode_cloud(fmt, cloud, opts).map_err(malformed(path))?;
+    write_atomic(path, &bytes)
+}
+
+/// Decodes the bytes of a cloud in `fmt` (a mesh format yields its vertices), unvalidated;
+/// the one decoder the CLI, the API and the worker share.
+pub fn decode_cloud(fmt: Format, bytes: &[u8], layout: BinLayout) -> Result<PointCloud, String> {
+    match fmt {
+        Format::Ply => ply::parse(bytes).map(|p| p.cloud),
+        Format::Bin => bin::parse(bytes, layout),
+        Format::Xyz => xyz::parse(bytes),
+        Format::Obj | Format::Off | Format::Stl => {
+            parse_mesh(fmt, bytes).map(|m| PointCloud::from_positions(m.vertices))
+        }
+    }
+}
+
+/// Encodes `cloud` in `fmt`; the one encoder the CLI and the API share.
+pub fn encode_cloud(
+    fmt: Format,
+    cloud: &PointCloud,
+    opts: &WriteOptions,
+) -> Result<Vec<u8>, String> {
+    match fmt {
         Format::Ply => Ok(ply::to_bytes(cloud, opts.ascii)),
         Format::Bin => bin::to_bytes(cloud, opts.layout),
         Format::Xyz => xyz::to_bytes(cloud),
         _ => Err(format!("clouds are written as {CLOUD_FORMATS}")),
     }
-    .map_err(malformed(path))?;
-    write_atomic(path, &bytes)
 }
 
 /// Writes `bytes` to a temporary file beside `path`, then renames it, so a crash never

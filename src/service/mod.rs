@@ -84,13 +84,6 @@ pub async fn serve(config: Config) -> Result<(), ServeError> {
             source,
         }
     })?);
-    let requeued = store::JobStore::requeue_running(store.as_ref()).await?;
-    if requeued > 0 {
-        tracing::warn!(
-            requeued,
-            "re-queued jobs that were running when the service stopped"
-        );
-    }
     let app = Arc::new(App {
         store,
         blobs,
@@ -100,7 +93,7 @@ pub async fn serve(config: Config) -> Result<(), ServeError> {
         running: Mutex::new(HashMap::new()),
         config: config.clone(),
     });
-    worker::refresh_queue_depth(&app).await;
+    jobs::lifecycle::requeue_running(&app).await?;
     for n in 0..config.workers {
         tokio::spawn(worker::run(app.clone(), n));
     }

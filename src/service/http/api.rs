@@ -21,13 +21,14 @@ use utoipa_axum::routes;
 
 use super::auth;
 use super::error::{ApiError, Problem};
-use crate::core::cloud::NonFinitePolicy;
 use crate::io::{self, BinLayout};
 use crate::pipeline::{RanWith, Stage};
 use crate::service::jobs::blob::{BlobKey, BlobKind};
-use crate::service::jobs::events::Event;
+use crate::service::jobs::events::{Event, JobEvent};
+use crate::service::jobs::intake::{self, Upload};
+use crate::service::jobs::lifecycle::{self, Cancel};
 use crate::service::jobs::store::{JobFailure, JobRecord, JobSpec, JobState};
-use crate::service::jobs::{now_ms, worker, App};
+use crate::service::jobs::App;
 
 #[derive(OpenApi)]
 #[openapi(
@@ -166,6 +167,17 @@ pub enum UploadFormat {
     Xyz,
 }
 
+impl UploadFormat {
+    /// The codec that reads it.
+    fn format(self) -> io::Format {
+        match self {
+            UploadFormat::Ply => io::Format::Ply,
+            UploadFormat::Bin => io::Format::Bin,
+            UploadFormat::Xyz => io::Format::Xyz,
+        }
+    }
+}
+
 /// Query of POST /v1/jobs.
 #[derive(Debug, Deserialize, IntoParams)]
 #[into_params(parameter_in = Query)]
@@ -246,8 +258,12 @@ where
     Ok((staged, n))
 }
 
-fn detect_format(q: &SubmitQuery, content_type: Option<&str>, head: &[u8]) -> UploadFormat {
-    if let Some(f) = q.format {
+fn detect_format(
+    format: Option<UploadFormat>,
+    content_type: Option<&str>,
+    head: &[u8],
+) -> UploadFormat {
+    if let Some(f) = format {
         return f;
     }
     if head.starts_with(b"ply") {
@@ -256,9 +272,39 @@ fn detect_format(q: &SubmitQuery, content_type: Option<&str>, head: &[u8]) -> Up
     match content_type.unwrap_or("") {
         t if t.starts_with("application/ply") => UploadFormat::Ply,
         t if t.starts_with("text/") => UploadFormat::Xyz,
-        _ if q.layout.is_some() => UploadFormat::Bin,
         _ => UploadFormat::Bin,
     }
+}
+
+/// Streams the cloud to a staging file: the whole body, or a multipart body's `cloud` part
+/// (its `spec` part replaces `spec`).
+async fn read_body(
+    app: &App,
+    req: Request,
+    content_type: Option<&str>,
+    mut spec: Option<JobSpec>,
+) -> Result<((Staged, u64), Option<JobSpec>), ApiError> {
+    if !content_type.is_some_and(|t| t.starts_with("multipart/form-data")) {
+        let staged = stage_stream(app, req.into_body().into_data_stream()).await?;
+        return Ok((staged, spec));
+    }
+    let bad = |e: axum::extract::multipart::MultipartError| {
+        ApiError::bad("invalid-multipart", e.body_text())
+    };
+    let mut mp = Multipart::from_request(req, &())
+        .await
+        .map_err(|e| ApiError::bad("invalid-multipart", e.body_text()))?;
+    let mut cloud = None;
+    while let Some(field) = mp.next_field().await.map_err(bad)? {
+        match field.name() {
+            Some("cloud") => cloud = Some(stage_stream(app, field.boxed()).await?),
+            Some("spec") => spec = Some(parse_spec(&field.bytes().await.map_err(bad)?)?),
+            _ => {}
+        }
+    }
+    let cloud = cloud
+        .ok_or_else(|| ApiError::bad("missing-cloud", "the multipart body has no 'cloud' part"))?;
+    Ok((cloud, spec))
 }
 
 /// Submit a job: upload a cloud and name the pipeline.
@@ -298,38 +344,8 @@ async fn submit_job(
         .get(header::CONTENT_TYPE)
         .and_then(|v| v.to_str().ok())
         .map(str::to_string);
-    let mut spec = q.pipeline.as_deref().map(shorthand).transpose()?;
-    let staged = if content_type
-        .as_deref()
-        .is_some_and(|t| t.starts_with("multipart/form-data"))
-    {
-        let mut mp = Multipart::from_request(req, &())
-            .await
-            .map_err(|e| ApiError::bad("invalid-multipart", e.body_text()))?;
-        let mut cloud = None;
-        while let Some(field) = mp
-            .next_field()
-            .await
-            .map_err(|e| ApiError::bad("invalid-multipart", e.body_text()))?
-        {
-            match field.name() {
-                Some("cloud") => cloud = Some(stage_stream(&app, field.boxed()).await?),
-                Some("spec") => {
-                    let text = field
-                        .bytes()
-                        .await
-                        .map_err(|e| ApiError::bad("invalid-multipart", e.body_text()))?;
-                    spec = Some(parse_spec(&text)?);
-                }
-                _ => {}
-            }
-        }
-        cloud.ok_or_else(|| {
-            ApiError::bad("missing-cloud", "the multipart body has no 'cloud' part")
-        })?
-    } else {
-        stage_stream(&app, req.into_body().into_data_stream()).await?
-    };
+    let spec = q.pipeline.as_deref().map(shorthand).transpose()?;
+    let (staged, spec) = read_body(&app, req, content_type.as_deref(), spec).await?;
     let spec = spec.ok_or_else(|| {
         ApiError::bad(
             "missing-spec",
@@ -341,79 +357,15 @@ async fn submit_job(
     if bytes == 0 {
         return Err(ApiError::bad("invalid-cloud", "the upload is empty"));
     }
-    let id = uuid::Uuid::new_v4();
-    let input = app.blobs.staging().join(format!("input-{id}.ply"));
-    let (max_points, layout) = (app.config.max_points, q.layout.unwrap_or_default());
-    let src = staged.path.clone();
-    let fmt_q = SubmitQuery {
-        pipeline: None,
-        format: q.format,
-        layout: q.layout,
-    };
-    let ct = content_type.clone();
-    let dst = input.clone();
-    let points = tokio::task::spawn_blocking(move || -> Result<usize, ApiError> {
-        let data = std::fs::read(&src).map_err(|e| ApiError::Internal(format!("staging: {e}")))?;
-        let fmt = detect_format(&fmt_q, ct.as_deref(), &data[..data.len().min(3)]);
-        let parsed = match fmt {
-            UploadFormat::Ply => io::ply::parse(&data).map(|p| p.cloud),
-            UploadFormat::Bin => io::bin::parse(&data, layout),
-            UploadFormat::Xyz => io::xyz::parse(&data),
-        };
-        let mut cloud =
-            parsed.map_err(|e| ApiError::bad("invalid-cloud", format!("{fmt:?} upload: {e}")))?;
-        cloud
-            .validate(NonFinitePolicy::Error)
-            .map_err(|e| ApiError::bad("invalid-cloud", e.to_string()))?;
-        if cloud.is_empty() {
-            return Err(ApiError::bad("invalid-cloud", "the cloud has no points"));
-        }
-        if cloud.len() > max_points {
-            return Err(ApiError::TooLarge(format!(
-                "the cloud has {} points, over the limit of {max_points} (--max-points)",
-                cloud.len()
-            )));
-        }
-        std::fs::write(&dst, io::ply::to_bytes(&cloud, false))
-            .map_err(|e| ApiError::Internal(format!("staging: {e}")))?;
-        Ok(cloud.len())
-    })
-    .await
-    .map_err(|e| ApiError::Internal(e.to_string()))?;
-    let _cleanup = Staged {
-        path: input.clone(),
-    };
-    let points = points?;
-    app.blobs
-        .put_file(&BlobKey::new(BlobKind::Input, id), &input)
-        .await
-        .map_err(|e| ApiError::Internal(e.to_string()))?;
-    let job = JobRecord {
-        id: id.to_string(),
-        state: JobState::Queued,
+    let format = q.format;
+    let upload = Upload {
+        staged: staged.path.clone(),
+        sniff: Box::new(move |head| detect_format(format, content_type.as_deref(), head).format()),
+        layout: q.layout.unwrap_or_default(),
         spec,
-        stage: None,
-        progress: 0.0,
-        input_points: points as u64,
-        result_points: None,
-        ran_with: None,
-        error: None,
         idempotency_key: key,
-        created_ms: now_ms(),
-        started_ms: None,
-        finished_ms: None,
-        attempts: 0,
     };
-    let stored = app.store.insert(&job).await?;
-    if stored.id != job.id {
-        // A concurrent retry with the same key won; keep its job.
-        let _ = app.blobs.delete(&BlobKey::new(BlobKind::Input, id)).await;
-    } else {
-        app.metrics.jobs_submitted.inc();
-        tracing::info!(id = %job.id, points, "job accepted");
-    }
-    worker::refresh_queue_depth(&app).await;
-    app.wake.notify_waiters();
+    let stored = intake::accept(&app, upload).await?;
     Ok(accepted(&stored))
 }
 
@@ -484,50 +436,15 @@ async fn delete_job(
     Path(id): Path<String>,
 ) -> Result<Response, ApiError> {
     let job = find(&app, &id).await?;
-    match job.state {
-        JobState::Queued => {
-            let f = JobFailure {
-                code: "cancelled".into(),
-                message: "cancelled by a client".into(),
-            };
-            if app
-                .store
-                .finish(&job.id, JobState::Cancelled, Some(&f), None, None, now_ms())
-                .await?
-            {
-                app.metrics
-                    .jobs_finished
-                    .with_label_values(&["cancelled"])
-                    .inc();
-                app.hub.publish(
-                    &job.id,
-                    job.attempts,
-                    "state",
-                    serde_json::json!({"state": "cancelled"}),
-                );
-                app.hub.publish(
-                    &job.id,
-                    job.attempts,
-                    "done",
-                    serde_json::json!({"state": "cancelled", "error": f}),
-                );
-                worker::refresh_queue_depth(&app).await;
-            }
+    match lifecycle::cancel(&app, &job).await {
+        Cancel::Ended => Ok(Json(view(&find(&app, &id).await?)).into_response()),
+        Cancel::Requested => Ok((StatusCode::ACCEPTED, Json(view(&job))).into_response()),
+        Cancel::AlreadyEnded if job.state == JobState::Queued => {
+            // Claimed or ended between the read and the cancel.
             Ok(Json(view(&find(&app, &id).await?)).into_response())
         }
-        JobState::Running => {
-            if let Some(p) = app
-                .running
-                .lock()
-                .unwrap_or_else(|p| p.into_inner())
-                .get(&job.id)
-            {
-                p.cancel();
-            }
-            Ok((StatusCode::ACCEPTED, Json(view(&job))).into_response())
-        }
-        _ => {
-            worker::remove_job(&app, &job.id).await;
+        Cancel::AlreadyEnded => {
+            lifecycle::remove(&app, &job.id).await;
             Ok(StatusCode::NO_CONTENT.into_response())
         }
     }
@@ -607,26 +524,25 @@ async fn get_result(
         ResultFormat::Ply => (bytes, "application/ply"),
         other => {
             tokio::task::spawn_blocking(move || -> Result<(Vec<u8>, &'static str), ApiError> {
-                let cloud = io::ply::parse(&bytes).map_err(ApiError::Internal)?.cloud;
-                Ok(match other {
-                    ResultFormat::PlyAscii => (io::ply::to_bytes(&cloud, true), "application/ply"),
-                    ResultFormat::Bin => {
-                        let layout = if cloud.normals.is_some() {
-                            BinLayout::Xyzn
-                        } else {
-                            BinLayout::Xyz
-                        };
-                        (
-                            io::bin::to_bytes(&cloud, layout).map_err(ApiError::Internal)?,
-                            "application/octet-stream",
-                        )
+                let cloud = io::decode_cloud(io::Format::Ply, &bytes, BinLayout::Xyz)
+                    .map_err(ApiError::Internal)?;
+                let (fmt, layout, ctype) = match other {
+                    ResultFormat::PlyAscii => (io::Format::Ply, BinLayout::Xyz, "application/ply"),
+                    ResultFormat::Bin if cloud.normals.is_some() => {
+                        (io::Format::Bin, BinLayout::Xyzn, "application/octet-stream")
                     }
-                    _ => (
-                        io::xyz::to_bytes(&cloud)
-                            .map_err(|e| ApiError::bad("unsupported-format", e))?,
-                        "text/plain",
-                    ),
-                })
+                    ResultFormat::Bin => {
+                        (io::Format::Bin, BinLayout::Xyz, "application/octet-stream")
+                    }
+                    _ => (io::Format::Xyz, BinLayout::Xyz, "text/plain"),
+                };
+                let opts = io::WriteOptions {
+                    ascii: true,
+                    layout,
+                };
+                let body = io::encode_cloud(fmt, &cloud, &opts)
+                    .map_err(|e| ApiError::bad("unsupported-format", e))?;
+                Ok((body, ctype))
             })
             .await
             .map_err(|e| ApiError::Internal(e.to_string()))??
@@ -667,8 +583,12 @@ async fn job_events(
             .hub
             .next_id(&job.id, job.attempts)
             .max(after.map_or(0, |a| a + 1));
-        let state = serde_json::json!({"state": job.state.as_str()});
-        let done = serde_json::json!({"state": job.state.as_str(), "error": job.error});
+        let state = JobEvent::state(job.state).data();
+        let done = JobEvent::Done {
+            state: job.state,
+            error: job.error.clone(),
+        }
+        .data();
         first.push(
             SseEvent::default()
                 .id(next.to_string())
@@ -683,7 +603,12 @@ async fn job_events(
         );
         futures::stream::iter(first.into_iter().map(Ok)).boxed()
     } else {
-        let snapshot = serde_json::json!({"state": job.state.as_str(), "stage": job.stage, "progress": job.progress});
+        let snapshot = JobEvent::State {
+            state: job.state,
+            stage: job.stage.clone(),
+            progress: Some(job.progress),
+        }
+        .data();
         if after.is_none() && past.is_empty() {
             first.push(
                 SseEvent::default()

@@ -6,6 +6,7 @@ use serde::Serialize;
 use thiserror::Error;
 use utoipa::ToSchema;
 
+use crate::service::jobs::intake::IntakeError;
 use crate::service::jobs::store::StoreError;
 
 /// An RFC 9457 problem document.
@@ -107,5 +108,16 @@ impl IntoResponse for ApiError {
             _ => {}
         }
         res
+    }
+}
+
+impl From<IntakeError> for ApiError {
+    fn from(e: IntakeError) -> Self {
+        match e {
+            IntakeError::InvalidCloud(m) => ApiError::bad("invalid-cloud", m),
+            IntakeError::TooLarge(m) => ApiError::TooLarge(m),
+            IntakeError::Internal(m) => ApiError::Internal(m),
+            IntakeError::Store(e) => ApiError::Store(e),
+        }
     }
 }

@@ -4,8 +4,78 @@
 use std::collections::HashMap;
 use std::sync::Mutex;
 
-use serde_json::Value;
+use serde_json::{json, Value};
 use tokio::sync::broadcast;
+
+use super::store::{JobFailure, JobState};
+
+/// What happened to a job, as its SSE subscribers see it.
+#[derive(Debug, Clone, PartialEq)]
+pub enum JobEvent {
+    /// The job is now in `state`; a late subscriber's snapshot also has stage and progress.
+    State {
+        /// The new state.
+        state: JobState,
+        /// Stage running (snapshots only).
+        stage: Option<String>,
+        /// Fraction of it done (snapshots only).
+        progress: Option<f32>,
+    },
+    /// A stage advanced.
+    Progress {
+        /// Pipeline stage name.
+        stage: String,
+        /// Fraction done, 0..1.
+        progress: f32,
+    },
+    /// The run ended; the last event of its stream.
+    Done {
+        /// Final state.
+        state: JobState,
+        /// Why it failed or was cancelled.
+        error: Option<JobFailure>,
+    },
+}
+
+impl JobEvent {
+    /// A plain state change.
+    pub fn state(state: JobState) -> Self {
+        JobEvent::State {
+            state,
+            stage: None,
+            progress: None,
+        }
+    }
+
+    /// The SSE event name: `state`, `progress` or `done`.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            JobEvent::State { .. } => "state",
+            JobEvent::Progress { .. } => "progress",
+            JobEvent::Done { .. } => "done",
+        }
+    }
+
+    /// The JSON payload.
+    pub fn data(&self) -> Value {
+        match self {
+            JobEvent::State {
+                state,
+                stage: None,
+                progress: None,
+            } => json!({"state": state.as_str()}),
+            JobEvent::State {
+                state,
+                stage,
+                progress,
+            } => json!({"state": state.as_str(), "stage": stage, "progress": progress}),
+            JobEvent::Progress { stage, progress } => {
+                json!({"stage": stage, "progress": progress})
+            }
+            JobEvent::Done { state, error } => json!({"state": state.as_str(), "error": error}),
+        }
+    }
+}
 
 /// One server-sent event.
 #[derive(Debug, Clone)]
@@ -45,13 +115,13 @@ impl Hub {
     }
 
     /// Appends an event for `job` (run `attempt`) and sends it to subscribers.
-    pub fn publish(&self, job: &str, attempt: u32, kind: &'static str, data: Value) {
+    pub fn publish(&self, job: &str, attempt: u32, event: &JobEvent) {
         self.with(job, attempt, |ch| {
             ch.next = ch.next.max((attempt as u64) << 32) + 1;
             let ev = Event {
                 id: ch.next,
-                kind,
-                data,
+                kind: event.kind(),
+                data: event.data(),
             };
             if ch.log.len() >= MAX_LOG {
                 if let Some(i) = ch.log.iter().position(|e| e.kind == "progress") {
@@ -94,5 +164,60 @@ impl Hub {
             .lock()
             .unwrap_or_else(|p| p.into_inner())
             .remove(job);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn typed_events_keep_the_documented_payloads() {
+        assert_eq!(
+            JobEvent::state(JobState::Running).data(),
+            json!({"state": "running"})
+        );
+        let snap = JobEvent::State {
+            state: JobState::Running,
+            stage: Some("smooth".into()),
+            progress: Some(0.5),
+        };
+        assert_eq!(
+            snap.data(),
+            json!({"state": "running", "stage": "smooth", "progress": 0.5})
+        );
+        let p = JobEvent::Progress {
+            stage: "normals".into(),
+            progress: 0.25,
+        };
+        assert_eq!(
+            (p.kind(), p.data()),
+            ("progress", json!({"stage": "normals", "progress": 0.25}))
+        );
+        let d = JobEvent::Done {
+            state: JobState::Succeeded,
+            error: None,
+        };
+        assert_eq!(
+            (d.kind(), d.data()),
+            ("done", json!({"state": "succeeded", "error": null}))
+        );
+    }
+
+    #[test]
+    fn replay_returns_what_came_after_the_last_event_id() {
+        let hub = Hub::default();
+        for f in [0.1, 0.2, 0.3] {
+            let ev = JobEvent::Progress {
+                stage: "s".into(),
+                progress: f,
+            };
+            hub.publish("j", 1, &ev);
+        }
+        let (all, _) = hub.subscribe("j", 1, None);
+        let (after, _) = hub.subscribe("j", 1, Some(all[0].id));
+        assert_eq!(all.len(), 3);
+        assert_eq!(after.len(), 2);
+        assert!(all[0].id > 1 << 32, "ids carry the attempt");
     }
 }

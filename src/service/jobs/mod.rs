@@ -3,6 +3,8 @@
 
 pub mod blob;
 pub mod events;
+pub mod intake;
+pub mod lifecycle;
 pub mod metrics;
 pub mod store;
 pub mod worker;

@@ -5,33 +5,23 @@
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use serde_json::json;
 use tokio::sync::mpsc;
 use tracing::Instrument;
 
 use super::blob::{BlobKey, BlobKind};
 use super::store::{JobFailure, JobRecord, JobState};
-use super::{now_ms, App};
+use super::{lifecycle, now_ms, App};
 use crate::core::progress::Progress;
 use crate::pipeline::{self, PipelineError};
-
-/// Sets the queue-depth gauge from the store.
-pub async fn refresh_queue_depth(app: &App) {
-    if let Ok(n) = app.store.count(JobState::Queued).await {
-        app.metrics.queue_depth.set(n as i64);
-    }
-}
 
 /// Worker loop `n`: claim, run, repeat; sleeps until woken or for one second when idle.
 pub async fn run(app: Arc<App>, n: usize) {
     loop {
-        match app.store.claim_next(now_ms()).await {
+        match lifecycle::claim(&app).await {
             Ok(Some(job)) => {
-                refresh_queue_depth(&app).await;
-                app.metrics.workers_busy.inc();
                 let span = tracing::info_span!("job", id = %job.id, worker = n);
                 execute(&app, job).instrument(span).await;
-                app.metrics.workers_busy.dec();
+                lifecycle::release(&app);
             }
             Ok(None) => {
                 let _ = tokio::time::timeout(Duration::from_secs(1), app.wake.notified()).await;
@@ -68,8 +58,6 @@ async fn execute(app: &Arc<App>, job: JobRecord) {
         points = job.input_points,
         "job started"
     );
-    app.hub
-        .publish(&job.id, job.attempts, "state", json!({"state": "running"}));
     // Progress is reported under the pipeline stage's name, not the step inside it.
     let current = Arc::new(std::sync::Mutex::new(String::new()));
     let (tx, rx) = mpsc::unbounded_channel::<(String, f32)>();
@@ -137,53 +125,17 @@ async fn execute(app: &Arc<App>, job: JobRecord) {
             None,
         ),
     };
-    let (result_points, ran_with) = match &result {
-        Some((n, ran)) => (Some(*n), Some(ran)),
-        None => (None, None),
+    let end = lifecycle::End {
+        state,
+        error,
+        result,
+        ran_for: Some(started.elapsed()),
     };
-    match app
-        .store
-        .finish(
-            &job.id,
-            state,
-            error.as_ref(),
-            result_points,
-            ran_with,
-            now_ms(),
-        )
-        .await
-    {
-        Ok(_) => {}
-        Err(e) => tracing::error!(error = %e, "cannot record the job's end"),
-    }
-    let names: Vec<&str> = job.spec.pipeline.iter().map(|s| s.name()).collect();
-    app.metrics
-        .job_duration
-        .with_label_values(&[&names.join(",")])
-        .observe(started.elapsed().as_secs_f64());
-    app.metrics
-        .jobs_finished
-        .with_label_values(&[state.as_str()])
-        .inc();
-    if state == JobState::Succeeded {
-        app.metrics.points_processed.inc_by(job.input_points);
-    }
+    lifecycle::finish(app, &job, end).await;
     tracing::info!(
         state = state.as_str(),
         secs = started.elapsed().as_secs_f64(),
         "job ended"
-    );
-    app.hub.publish(
-        &job.id,
-        job.attempts,
-        "state",
-        json!({"state": state.as_str()}),
-    );
-    app.hub.publish(
-        &job.id,
-        job.attempts,
-        "done",
-        json!({"state": state.as_str(), "error": error}),
     );
 }
 
@@ -212,10 +164,7 @@ fn run_stages(
             Err(PipelineError::Cancelled) => return Outcome::Cancelled,
             Err(e) => return Outcome::Failed(failure(e.code(), e.to_string())),
         }
-        app.metrics
-            .stage_duration
-            .with_label_values(&[stage.name()])
-            .observe(t.elapsed().as_secs_f64());
+        lifecycle::stage_done(app, stage.name(), t.elapsed().as_secs_f64());
     }
     if progress.is_cancelled() {
         return Outcome::Cancelled;
@@ -268,17 +217,10 @@ async fn forward_progress(
 ) {
     let mut last_write = Instant::now() - Duration::from_secs(1);
     while let Some((stage, f)) = rx.recv().await {
-        app.hub.publish(
-            &id,
-            attempt,
-            "progress",
-            json!({"stage": stage, "progress": f}),
-        );
+        lifecycle::progress(&app, &id, attempt, &stage, f);
         if last_write.elapsed() >= Duration::from_millis(250) || f >= 1.0 {
             last_write = Instant::now();
-            if let Err(e) = app.store.set_progress(&id, &stage, f).await {
-                tracing::warn!(error = %e, "cannot record progress");
-            }
+            lifecycle::record_progress(&app, &id, &stage, f).await;
         }
     }
 }
@@ -290,26 +232,11 @@ pub async fn reaper(app: Arc<App>) {
         match app.store.expired(before).await {
             Ok(ids) => {
                 for id in ids {
-                    remove_job(&app, &id).await;
+                    lifecycle::remove(&app, &id).await;
                 }
             }
             Err(e) => tracing::warn!(error = %e, "cannot list expired jobs"),
         }
         tokio::time::sleep(Duration::from_secs(30)).await;
     }
-}
-
-/// Deletes a job's record, files and event channel.
-pub async fn remove_job(app: &App, id: &str) {
-    if let Ok(uuid) = uuid::Uuid::parse_str(id) {
-        for kind in [BlobKind::Input, BlobKind::Result, BlobKind::GraphObj] {
-            if let Err(e) = app.blobs.delete(&BlobKey::new(kind, uuid)).await {
-                tracing::warn!(error = %e, "cannot delete a blob");
-            }
-        }
-    }
-    if let Err(e) = app.store.delete(id).await {
-        tracing::warn!(error = %e, "cannot delete a job");
-    }
-    app.hub.forget(id);
 }

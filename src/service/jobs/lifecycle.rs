@@ -1,0 +1,210 @@
+//! The job lifecycle: submit, claim, progress, finish, cancel, remove. The only code that
+//! writes job records, job metrics and job events, so every path through a job's life
+//! (a worker's end, a client's cancel, the reaper) records the same things.
+
+use std::time::Duration;
+
+use super::blob::{BlobKey, BlobKind};
+use super::events::JobEvent;
+use super::store::{JobFailure, JobRecord, JobState, StoreError};
+use super::{now_ms, App};
+use crate::pipeline::RanWith;
+
+/// How a job ended.
+pub struct End {
+    /// Final state.
+    pub state: JobState,
+    /// Why it failed or was cancelled.
+    pub error: Option<JobFailure>,
+    /// Result point count and what ran, once succeeded.
+    pub result: Option<(u64, RanWith)>,
+    /// Wall time of the run, when a worker ran it.
+    pub ran_for: Option<Duration>,
+}
+
+/// What a cancel request did.
+pub enum Cancel {
+    /// The job was queued and is now cancelled.
+    Ended,
+    /// The job is running; it stops at its next chunk.
+    Requested,
+    /// The job had already ended.
+    AlreadyEnded,
+}
+
+/// Sets the queue-depth gauge from the store.
+pub async fn refresh_queue_depth(app: &App) {
+    if let Ok(n) = app.store.count(JobState::Queued).await {
+        app.metrics.queue_depth.set(n as i64);
+    }
+}
+
+/// Re-queues the jobs a crash or stop left running (at start-up, before the workers start).
+pub async fn requeue_running(app: &App) -> Result<(), StoreError> {
+    let n = app.store.requeue_running().await?;
+    if n > 0 {
+        tracing::warn!(
+            requeued = n,
+            "re-queued jobs that were running when the service stopped"
+        );
+    }
+    refresh_queue_depth(app).await;
+    Ok(())
+}
+
+/// Records a new queued job whose input blob is stored; returns the stored job, which is an
+/// earlier one when a concurrent retry with the same idempotency key won (its duplicate input
+/// blob is then deleted).
+pub async fn submit(app: &App, job: &JobRecord) -> Result<JobRecord, StoreError> {
+    let stored = app.store.insert(job).await?;
+    if stored.id != job.id {
+        if let Ok(uuid) = uuid::Uuid::parse_str(&job.id) {
+            let _ = app.blobs.delete(&BlobKey::new(BlobKind::Input, uuid)).await;
+        }
+    } else {
+        app.metrics.jobs_submitted.inc();
+        tracing::info!(id = %job.id, points = job.input_points, "job accepted");
+    }
+    refresh_queue_depth(app).await;
+    app.wake.notify_waiters();
+    Ok(stored)
+}
+
+/// Claims the oldest queued job for a worker and announces it running.
+pub async fn claim(app: &App) -> Result<Option<JobRecord>, StoreError> {
+    let job = app.store.claim_next(now_ms()).await?;
+    if let Some(j) = &job {
+        refresh_queue_depth(app).await;
+        app.metrics.workers_busy.inc();
+        app.hub
+            .publish(&j.id, j.attempts, &JobEvent::state(JobState::Running));
+    }
+    Ok(job)
+}
+
+/// A worker is done with the job it claimed.
+pub fn release(app: &App) {
+    app.metrics.workers_busy.dec();
+}
+
+/// Publishes progress of a running job.
+pub fn progress(app: &App, job: &str, attempt: u32, stage: &str, fraction: f32) {
+    let ev = JobEvent::Progress {
+        stage: stage.to_string(),
+        progress: fraction,
+    };
+    app.hub.publish(job, attempt, &ev);
+}
+
+/// Writes the latest progress to the store (callers throttle this).
+pub async fn record_progress(app: &App, job: &str, stage: &str, fraction: f32) {
+    if let Err(e) = app.store.set_progress(job, stage, fraction).await {
+        tracing::warn!(error = %e, "cannot record progress");
+    }
+}
+
+/// Records the wall time of one stage.
+pub fn stage_done(app: &App, stage: &str, secs: f64) {
+    app.metrics
+        .stage_duration
+        .with_label_values(&[stage])
+        .observe(secs);
+}
+
+/// Ends a queued or running job: the record, the metrics and the final `state` and `done`
+/// events. Returns false, and records nothing, if the job had already ended.
+pub async fn finish(app: &App, job: &JobRecord, end: End) -> bool {
+    let (points, ran) = match &end.result {
+        Some((n, ran)) => (Some(*n), Some(ran)),
+        None => (None, None),
+    };
+    let stored = app
+        .store
+        .finish(
+            &job.id,
+            end.state,
+            end.error.as_ref(),
+            points,
+            ran,
+            now_ms(),
+        )
+        .await;
+    match stored {
+        Ok(false) => return false,
+        Ok(true) => {}
+        // The events still go out, so followers are not left waiting.
+        Err(e) => tracing::error!(error = %e, "cannot record the job's end"),
+    }
+    if let Some(d) = end.ran_for {
+        let names: Vec<&str> = job.spec.pipeline.iter().map(|s| s.name()).collect();
+        app.metrics
+            .job_duration
+            .with_label_values(&[&names.join(",")])
+            .observe(d.as_secs_f64());
+    }
+    app.metrics
+        .jobs_finished
+        .with_label_values(&[end.state.as_str()])
+        .inc();
+    if end.state == JobState::Succeeded {
+        app.metrics.points_processed.inc_by(job.input_points);
+    }
+    refresh_queue_depth(app).await;
+    app.hub
+        .publish(&job.id, job.attempts, &JobEvent::state(end.state));
+    let done = JobEvent::Done {
+        state: end.state,
+        error: end.error,
+    };
+    app.hub.publish(&job.id, job.attempts, &done);
+    true
+}
+
+/// Cancels a queued job at once, or asks a running one to stop at its next chunk.
+pub async fn cancel(app: &App, job: &JobRecord) -> Cancel {
+    match job.state {
+        JobState::Queued => {
+            let end = End {
+                state: JobState::Cancelled,
+                error: Some(JobFailure {
+                    code: "cancelled".into(),
+                    message: "cancelled by a client".into(),
+                }),
+                result: None,
+                ran_for: None,
+            };
+            if finish(app, job, end).await {
+                Cancel::Ended
+            } else {
+                Cancel::AlreadyEnded
+            }
+        }
+        JobState::Running => {
+            if let Some(p) = app
+                .running
+                .lock()
+                .unwrap_or_else(|p| p.into_inner())
+                .get(&job.id)
+            {
+                p.cancel();
+            }
+            Cancel::Requested
+        }
+        _ => Cancel::AlreadyEnded,
+    }
+}
+
+/// Deletes an ended job's record, files and event channel.
+pub async fn remove(app: &App, id: &str) {
+    if let Ok(uuid) = uuid::Uuid::parse_str(id) {
+        for kind in [BlobKind::Input, BlobKind::Result, BlobKind::GraphObj] {
+            if let Err(e) = app.blobs.delete(&BlobKey::new(kind, uuid)).await {
+                tracing::warn!(error = %e, "cannot delete a blob");
+            }
+        }
+    }
+    if let Err(e) = app.store.delete(id).await {
+        tracing::warn!(error = %e, "cannot delete a job");
+    }
+    app.hub.forget(id);
+}
