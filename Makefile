@@ -39,6 +39,7 @@ test: deploy-check
 	$(CARGO) fmt --check
 	$(CARGO) clippy --all-targets -- -D warnings
 	$(CARGO) clippy --lib --no-default-features -- -D warnings
+	$(CARGO) clippy --no-default-features --features cli -- -D warnings
 	ORT_DYLIB_PATH="$$(ls $(CURDIR)/$(VENV)/lib/python3*/site-packages/onnxruntime/capi/libonnxruntime.so.1.* | head -1)" $(CARGO) test --release
 
 # Offline validation of the deployment files with tools from PyPI, in a local virtualenv.

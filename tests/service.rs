@@ -718,6 +718,10 @@ async fn each_stage_gives_the_same_bytes_through_the_cli_and_the_api() {
             r#"{"stage":"normals","k":20}"#,
         ),
         (
+            vec!["project", "--radius", "4"],
+            r#"{"stage":"project","radius":4}"#,
+        ),
+        (
             vec![
                 "sharpness",
                 "--radius",

@@ -13,6 +13,7 @@ mod normals;
 mod openapi;
 mod probe;
 pub mod progress;
+mod project;
 mod sample;
 mod segment;
 #[cfg(feature = "service")]
@@ -96,6 +97,8 @@ pub enum Command {
     Normals(normals::Args),
     /// Sample points with normals on a mesh.
     Sample(sample::SampleCmd),
+    /// Move every point onto the MLS proxy surface (Algorithm 1).
+    Project(project::Args),
     /// Compute the sharpness field with a CNN model.
     Sharpness(sharpness::Args),
     /// Feature-aware smoothing that keeps sharp edges and places points on them (§3.3).
@@ -142,6 +145,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Command::Normals(a) => normals::run(a, &progress),
         Command::Sample(a) => sample::run_sample(a),
         Command::Synth(a) => sample::run_synth(a),
+        Command::Project(a) => project::run(a, &progress),
         Command::Sharpness(a) => sharpness::run(a, &progress),
         Command::Smooth(a) => smooth::run(a, &progress),
         Command::Segment(a) => segment::run(a, &progress),
