@@ -595,13 +595,13 @@ impl Run {
         f: impl FnOnce(&Field) -> T,
     ) -> Result<T, PipelineError> {
         let Index { tree, delta } = index(&mut self.index, &self.cloud.positions);
-        let field = Field {
-            positions: &self.cloud.positions,
-            normals: self.cloud.normals.as_deref().unwrap_or_default(),
-            sharpness: s,
+        let field = Field::new(
+            &self.cloud.positions,
+            self.cloud.normals.as_deref().unwrap_or_default(),
+            s,
             tree,
-            delta: *delta,
-        };
+            *delta,
+        );
         let out = f(&field);
         if progress.is_cancelled() {
             return Err(PipelineError::Cancelled);

@@ -664,13 +664,7 @@ mod tests {
         let feats = synth::mesh_features(&mesh, synth::DIHEDRAL_DEGREES);
         let gt = synth::ground_truth_segments(&c.positions, &feats, d);
         let nrm = c.normals.clone().unwrap();
-        let f = Field {
-            positions: &c.positions,
-            normals: &nrm,
-            sharpness: &gt,
-            tree: &tree,
-            delta: d,
-        };
+        let f = Field::new(&c.positions, &nrm, &gt, &tree, d);
         let g = extract(&f, &EdgeParams::default(), &Progress::hidden());
         let corners = g.corner.iter().filter(|&&c| c).count();
         assert_eq!(corners, 8, "corners");
@@ -730,13 +724,7 @@ mod tests {
         crate::core::sampling::add_normal_noise(&mut c, 4.0 * d, 10);
         let tree = KdTree::new(&c.positions);
         let nrm = c.normals.clone().unwrap();
-        let f = Field {
-            positions: &c.positions,
-            normals: &nrm,
-            sharpness: &gt,
-            tree: &tree,
-            delta: d,
-        };
+        let f = Field::new(&c.positions, &nrm, &gt, &tree, d);
         let p = EdgeParams::default();
         let g = extract(&f, &p, &Progress::hidden());
         let sharp = gt.iter().filter(|&&s| s > p.threshold).count();

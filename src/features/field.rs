@@ -1,34 +1,52 @@
 //! The sharpness field over an oriented cloud: what smoothing, segmentation and the edge graph read.
 
+use std::ops::Deref;
+
 use glam::Vec3;
 
 use crate::core::mls::Surface;
 use crate::core::spatial::KdTree;
+use crate::local::representation::Cloud;
 
-/// An oriented cloud with its sharpness field and kd-tree: what every kernel reads.
+/// An oriented cloud (positions, normals, tree, δ) with its sharpness field: what every
+/// kernel reads. Derefs to the [`Cloud`] it extends.
 pub struct Field<'a> {
-    /// Positions.
-    pub positions: &'a [Vec3],
-    /// Unit normals, consistently oriented.
-    pub normals: &'a [Vec3],
-    /// Sharpness in [0,1].
+    /// The oriented cloud with its tree and δ.
+    pub cloud: Cloud<'a>,
+    /// Sharpness in [0,1], one per point.
     pub sharpness: &'a [f32],
-    /// Tree over `positions`.
-    pub tree: &'a KdTree,
-    /// δ of the cloud (input units).
-    pub delta: f32,
 }
 
 impl<'a> Field<'a> {
+    /// The field `sharpness` over `positions` with their `normals`, `tree` and δ (input units).
+    pub fn new(
+        positions: &'a [Vec3],
+        normals: &'a [Vec3],
+        sharpness: &'a [f32],
+        tree: &'a KdTree,
+        delta: f32,
+    ) -> Self {
+        Field {
+            cloud: Cloud {
+                positions,
+                normals,
+                tree,
+                delta,
+            },
+            sharpness,
+        }
+    }
+
     /// The MLS proxy surface (r = 3δ) that interpolates sharpness.
     pub fn surface(&self) -> Surface<'a> {
-        crate::local::representation::Cloud {
-            positions: self.positions,
-            normals: self.normals,
-            tree: self.tree,
-            delta: self.delta,
-        }
-        .surface()
-        .with_attribute(self.sharpness)
+        self.cloud.surface().with_attribute(self.sharpness)
+    }
+}
+
+impl<'a> Deref for Field<'a> {
+    type Target = Cloud<'a>;
+
+    fn deref(&self) -> &Cloud<'a> {
+        &self.cloud
     }
 }

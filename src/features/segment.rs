@@ -203,13 +203,7 @@ mod tests {
         add_normal_noise(&mut c, 1.0 * d, 5);
         let tree = KdTree::new(&c.positions);
         let nrm = c.normals.clone().unwrap();
-        let f = Field {
-            positions: &c.positions,
-            normals: &nrm,
-            sharpness: &gt,
-            tree: &tree,
-            delta: d,
-        };
+        let f = Field::new(&c.positions, &nrm, &gt, &tree, d);
         for method in [SegmentMethod::Flood, SegmentMethod::Weights] {
             let p = SegmentParams {
                 method,

@@ -621,13 +621,7 @@ pub fn smooth(
             moved = KdTree::new(&pos);
             &moved
         };
-        let f = Field {
-            positions: &pos,
-            normals: &nrm,
-            sharpness,
-            tree,
-            delta,
-        };
+        let f = Field::new(&pos, &nrm, sharpness, tree, delta);
         let step = format!("smooth {}/{}", it + 1, params.iterations.max(1));
         let out = smooth_pass(&f, params, barriers.as_ref(), progress, &step);
         if progress.is_cancelled() {
@@ -640,13 +634,7 @@ pub fn smooth(
     let mut res = Smoothed::default();
     if params.place_edges && !progress.is_cancelled() {
         let tree = KdTree::new(&pos);
-        let f = Field {
-            positions: &pos,
-            normals: &nrm,
-            sharpness,
-            tree: &tree,
-            delta,
-        };
+        let f = Field::new(&pos, &nrm, sharpness, &tree, delta);
         for (p, n, s) in place_on_edges(&f, &sided, params.s_min, progress) {
             res.edge_positions.push(p);
             res.edge_normals.push(n);
@@ -773,13 +761,7 @@ mod tests {
         progress: &Progress,
     ) -> Smoothed {
         let tree = KdTree::new(positions);
-        let f = Field {
-            positions,
-            normals,
-            sharpness,
-            tree: &tree,
-            delta,
-        };
+        let f = Field::new(positions, normals, sharpness, &tree, delta);
         smooth(&f, params, graph, progress)
     }
     use crate::core::sampling::{add_normal_noise, sample_uniform};
