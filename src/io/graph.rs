@@ -18,42 +18,27 @@ pub struct GraphView<'a> {
 
 /// PLY bytes: `vertex` (x y z nx ny nz corner) and `edge` (vertex1 vertex2).
 pub fn to_ply(g: &GraphView, ascii: bool) -> Vec<u8> {
-    use ply_rs_bw::ply::{
-        Addable, DefaultElement, ElementDef, Encoding, Header, PropertyDef, PropertyType,
-        ScalarType,
-    };
-    let mut h = Header::new();
-    h.encoding = if ascii {
-        Encoding::Ascii
-    } else {
-        Encoding::BinaryLittleEndian
-    };
-    h.comments.push("edge graph written by crease".into());
-    let mut v = ElementDef::new("vertex".into());
-    v.count = g.points.len();
-    for n in ["x", "y", "z", "nx", "ny", "nz"] {
-        v.properties.add(PropertyDef::new(
-            n.into(),
-            PropertyType::Scalar(ScalarType::Float),
-        ));
-    }
-    v.properties.add(PropertyDef::new(
-        "corner".into(),
-        PropertyType::Scalar(ScalarType::UChar),
-    ));
-    h.elements.add(v);
-    let mut e = ElementDef::new("edge".into());
-    e.count = g.edges.len();
-    for n in ["vertex1", "vertex2"] {
-        e.properties.add(PropertyDef::new(
-            n.into(),
-            PropertyType::Scalar(ScalarType::Int),
-        ));
-    }
-    h.elements.add(e);
+    use ply_rs_bw::ply::ScalarType::{Float, Int, UChar};
+    let vertex = [
+        ("x", Float),
+        ("y", Float),
+        ("z", Float),
+        ("nx", Float),
+        ("ny", Float),
+        ("nz", Float),
+        ("corner", UChar),
+    ];
+    let edge = [("vertex1", Int), ("vertex2", Int)];
     let mut out = Vec::new();
-    // Writing to a Vec cannot fail.
-    let _ = ply_rs_bw::writer::Writer::<DefaultElement>::new().write_header(&mut out, &h);
+    super::ply::write_header(
+        &mut out,
+        ascii,
+        "edge graph written by crease",
+        &[
+            ("vertex", g.points.len(), &vertex),
+            ("edge", g.edges.len(), &edge),
+        ],
+    );
     for i in 0..g.points.len() {
         let (p, n, c) = (g.points[i], g.normals[i], g.corner[i] as u8);
         if ascii {

@@ -418,34 +418,56 @@ fn columns(cloud: &PointCloud) -> Vec<Column<'_>> {
     cols
 }
 
-/// Serialises `cloud` as PLY: binary little-endian, or ASCII when `ascii`.
-pub fn to_bytes(cloud: &PointCloud, ascii: bool) -> Vec<u8> {
-    let cols = columns(cloud);
+/// One element of a header: its name, row count and scalar properties in order.
+pub type ElementSpec<'a> = (&'a str, usize, &'a [(&'a str, ScalarType)]);
+
+/// Appends a PLY header (binary little-endian, or ASCII when `ascii`) with one comment line.
+pub fn write_header(out: &mut Vec<u8>, ascii: bool, comment: &str, elements: &[ElementSpec]) {
     let mut header = Header::new();
     header.encoding = if ascii {
         Encoding::Ascii
     } else {
         Encoding::BinaryLittleEndian
     };
-    header.comments.push("written by crease".into());
-    let mut def = ElementDef::new("vertex".into());
-    def.count = cloud.len();
-    let mut names: Vec<(&str, Ty)> = vec![("x", Ty::F32), ("y", Ty::F32), ("z", Ty::F32)];
-    if cloud.normals.is_some() {
-        names.extend([("nx", Ty::F32), ("ny", Ty::F32), ("nz", Ty::F32)]);
+    header.comments.push(comment.into());
+    for (name, count, props) in elements {
+        let mut def = ElementDef::new(name.to_string());
+        def.count = *count;
+        for (n, t) in props.iter() {
+            def.properties.add(PropertyDef::new(
+                n.to_string(),
+                PropertyType::Scalar(t.clone()),
+            ));
+        }
+        header.elements.add(def);
     }
-    names.extend(cols.iter().map(|c| (c.name, c.ty)));
-    for (n, t) in &names {
-        def.properties.add(PropertyDef::new(
-            n.to_string(),
-            PropertyType::Scalar((*t).into()),
-        ));
-    }
-    header.elements.add(def);
-    let mut out = Vec::with_capacity(256 + cloud.len() * names.len() * 4);
-    let writer = ply_rs_bw::writer::Writer::<DefaultElement>::new();
     // Writing to a Vec cannot fail.
-    let _ = writer.write_header(&mut out, &header);
+    let _ = ply_rs_bw::writer::Writer::<DefaultElement>::new().write_header(out, &header);
+}
+
+/// Serialises `cloud` as PLY: binary little-endian, or ASCII when `ascii`.
+pub fn to_bytes(cloud: &PointCloud, ascii: bool) -> Vec<u8> {
+    let cols = columns(cloud);
+    let mut names: Vec<(&str, ScalarType)> = vec![
+        ("x", ScalarType::Float),
+        ("y", ScalarType::Float),
+        ("z", ScalarType::Float),
+    ];
+    if cloud.normals.is_some() {
+        names.extend([
+            ("nx", ScalarType::Float),
+            ("ny", ScalarType::Float),
+            ("nz", ScalarType::Float),
+        ]);
+    }
+    names.extend(cols.iter().map(|c| (c.name, c.ty.into())));
+    let mut out = Vec::with_capacity(256 + cloud.len() * names.len() * 4);
+    write_header(
+        &mut out,
+        ascii,
+        "written by crease",
+        &[("vertex", cloud.len(), &names)],
+    );
     for i in 0..cloud.len() {
         let p = cloud.positions[i].to_array();
         let n = cloud.normals.as_ref().map(|n| n[i].to_array());
