@@ -844,3 +844,33 @@ async fn readyz_names_the_models_that_do_not_load() {
     assert_eq!(p["code"], "not-ready");
     assert!(p["detail"].as_str().unwrap().contains("model ghost"), "{p}");
 }
+
+#[tokio::test]
+async fn regression_concurrent_uploads_never_overfill_the_queue() {
+    // Before the capacity check moved into the insert, 8 clients against capacity 4 got 12
+    // jobs accepted.
+    let (_d, dir) = tmp();
+    let s = Server::start(
+        &dir.join("data"),
+        &["--workers", "0", "--queue-capacity", "4"],
+        &[],
+    );
+    let body = cloud(20_000);
+    let posts = (0..12).map(|_| post(&s, "pipeline=normals", body.clone()));
+    let codes: Vec<u16> = futures::future::join_all(posts)
+        .await
+        .into_iter()
+        .map(|r| r.status().as_u16())
+        .collect();
+    assert!(codes.iter().all(|&c| c == 202 || c == 429), "{codes:?}");
+    assert_eq!(codes.iter().filter(|&&c| c == 202).count(), 4, "{codes:?}");
+    let list: Value = client()
+        .get(format!("{}/v1/jobs?state=queued", s.url))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(list["jobs"].as_array().unwrap().len(), 4, "{list}");
+}

@@ -336,6 +336,7 @@ async fn submit_job(
             return Ok(accepted(&existing));
         }
     }
+    // An early answer before the body is read; the binding check is the insert's own.
     let queued = app.store.count(JobState::Queued).await? as usize;
     if queued >= app.config.queue_capacity {
         return Err(ApiError::QueueFull(queued));

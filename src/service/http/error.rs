@@ -116,6 +116,7 @@ impl From<IntakeError> for ApiError {
         match e {
             IntakeError::InvalidCloud(m) => ApiError::bad("invalid-cloud", m),
             IntakeError::TooLarge(m) => ApiError::TooLarge(m),
+            IntakeError::QueueFull(n) => ApiError::QueueFull(n as usize),
             IntakeError::Internal(m) => ApiError::Internal(m),
             IntakeError::Store(e) => ApiError::Store(e),
         }

@@ -7,7 +7,7 @@ use std::path::PathBuf;
 use thiserror::Error;
 
 use super::blob::{BlobKey, BlobKind};
-use super::store::{JobRecord, JobSpec, JobState, StoreError};
+use super::store::{Insert, JobRecord, JobSpec, JobState, StoreError};
 use super::{lifecycle, now_ms, App};
 use crate::core::cloud::NonFinitePolicy;
 use crate::io::{self, BinLayout, Format};
@@ -38,6 +38,9 @@ pub enum IntakeError {
     /// The cloud has more points than the service accepts.
     #[error("{0}")]
     TooLarge(String),
+    /// The queue holds this many jobs, at or over its capacity.
+    #[error("the queue is full ({0} jobs)")]
+    QueueFull(u64),
     /// Local staging or the blob store failed.
     #[error("{0}")]
     Internal(String),
@@ -46,7 +49,7 @@ pub enum IntakeError {
     Store(#[from] StoreError),
 }
 
-/// Decodes, validates and stores the upload, then records the job (see
+/// Decodes, validates and stores the upload, then records the job if the queue has room (see
 /// [`lifecycle::submit`]); returns the stored job.
 pub async fn accept(app: &App, up: Upload) -> Result<JobRecord, IntakeError> {
     let id = uuid::Uuid::new_v4();
@@ -103,7 +106,10 @@ pub async fn accept(app: &App, up: Upload) -> Result<JobRecord, IntakeError> {
             finished_ms: None,
             attempts: 0,
         };
-        Ok(lifecycle::submit(app, &job).await?)
+        match lifecycle::submit(app, &job).await? {
+            Insert::New(j) | Insert::Existing(j) => Ok(j),
+            Insert::QueueFull(n) => Err(IntakeError::QueueFull(n)),
+        }
     }
     .await;
     let _ = tokio::fs::remove_file(&input).await;

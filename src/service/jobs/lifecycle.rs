@@ -6,7 +6,7 @@ use std::time::Duration;
 
 use super::blob::{BlobKey, BlobKind};
 use super::events::JobEvent;
-use super::store::{JobFailure, JobRecord, JobState, StoreError};
+use super::store::{Insert, JobFailure, JobRecord, JobState, StoreError};
 use super::{now_ms, App};
 use crate::pipeline::RanWith;
 
@@ -52,22 +52,25 @@ pub async fn requeue_running(app: &App) -> Result<(), StoreError> {
     Ok(())
 }
 
-/// Records a new queued job whose input blob is stored; returns the stored job, which is an
-/// earlier one when a concurrent retry with the same idempotency key won (its duplicate input
-/// blob is then deleted).
-pub async fn submit(app: &App, job: &JobRecord) -> Result<JobRecord, StoreError> {
-    let stored = app.store.insert(job).await?;
-    if stored.id != job.id {
-        if let Ok(uuid) = uuid::Uuid::parse_str(&job.id) {
-            let _ = app.blobs.delete(&BlobKey::new(BlobKind::Input, uuid)).await;
+/// Records a new queued job whose input blob is stored, if the queue has room (checked in
+/// the same step as the insert). An earlier job with the same idempotency key, or a full
+/// queue, leaves the new input blob deleted.
+pub async fn submit(app: &App, job: &JobRecord) -> Result<Insert, StoreError> {
+    let r = app.store.insert(job, app.config.queue_capacity).await?;
+    match &r {
+        Insert::New(_) => {
+            app.metrics.jobs_submitted.inc();
+            tracing::info!(id = %job.id, points = job.input_points, "job accepted");
+            refresh_queue_depth(app).await;
+            app.wake.notify_waiters();
         }
-    } else {
-        app.metrics.jobs_submitted.inc();
-        tracing::info!(id = %job.id, points = job.input_points, "job accepted");
+        Insert::Existing(_) | Insert::QueueFull(_) => {
+            if let Ok(uuid) = uuid::Uuid::parse_str(&job.id) {
+                let _ = app.blobs.delete(&BlobKey::new(BlobKind::Input, uuid)).await;
+            }
+        }
     }
-    refresh_queue_depth(app).await;
-    app.wake.notify_waiters();
-    Ok(stored)
+    Ok(r)
 }
 
 /// Claims the oldest queued job for a worker and announces it running.

@@ -135,11 +135,23 @@ pub struct JobRecord {
     pub attempts: u32,
 }
 
+/// What [`JobStore::insert`] did.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Insert {
+    /// The job is stored.
+    New(JobRecord),
+    /// A job with the same idempotency key exists; this is it.
+    Existing(JobRecord),
+    /// The queue already holds this many jobs, at or over the capacity.
+    QueueFull(u64),
+}
+
 /// Persistence of jobs, shared by the API and the workers.
 #[async_trait]
 pub trait JobStore: Send + Sync {
-    /// Inserts `job`, or returns the existing job with the same idempotency key.
-    async fn insert(&self, job: &JobRecord) -> Result<JobRecord, StoreError>;
+    /// Inserts the queued `job` in one step with the capacity check, so the queue never holds
+    /// more than `capacity` jobs; or returns the existing job with the same idempotency key.
+    async fn insert(&self, job: &JobRecord, capacity: usize) -> Result<Insert, StoreError>;
     /// The job submitted with idempotency key `key`.
     async fn by_idempotency_key(&self, key: &str) -> Result<Option<JobRecord>, StoreError>;
     /// The job with `id`.
@@ -282,24 +294,42 @@ fn decode(row: &SqliteRow) -> Result<JobRecord, StoreError> {
 
 #[async_trait]
 impl JobStore for SqliteStore {
-    async fn insert(&self, job: &JobRecord) -> Result<JobRecord, StoreError> {
+    async fn insert(&self, job: &JobRecord, capacity: usize) -> Result<Insert, StoreError> {
         if let Some(key) = &job.idempotency_key {
             if let Some(existing) = self.by_idempotency_key(key).await? {
-                return Ok(existing);
+                return Ok(Insert::Existing(existing));
             }
         }
         let spec =
             serde_json::to_string(&job.spec).map_err(|e| StoreError::Corrupt(e.to_string()))?;
-        sqlx::query("INSERT INTO jobs (id, state, spec, input_points, idempotency_key, created_ms) VALUES (?, ?, ?, ?, ?, ?)")
-            .bind(&job.id)
-            .bind(job.state.as_str())
-            .bind(spec)
-            .bind(job.input_points as i64)
-            .bind(&job.idempotency_key)
-            .bind(job.created_ms)
-            .execute(&self.pool)
-            .await?;
-        Ok(job.clone())
+        // One statement: SQLite runs writes one at a time, so the count cannot change between
+        // the check and the insert.
+        let r = sqlx::query(
+            "INSERT INTO jobs (id, state, spec, input_points, idempotency_key, created_ms)
+             SELECT ?, ?, ?, ?, ?, ? WHERE (SELECT COUNT(*) FROM jobs WHERE state = 'queued') < ?",
+        )
+        .bind(&job.id)
+        .bind(job.state.as_str())
+        .bind(spec)
+        .bind(job.input_points as i64)
+        .bind(&job.idempotency_key)
+        .bind(job.created_ms)
+        .bind(i64::try_from(capacity).unwrap_or(i64::MAX))
+        .execute(&self.pool)
+        .await;
+        match r {
+            Ok(r) if r.rows_affected() == 1 => Ok(Insert::New(job.clone())),
+            Ok(_) => Ok(Insert::QueueFull(self.count(JobState::Queued).await?)),
+            // A concurrent retry with the same key won the race.
+            Err(sqlx::Error::Database(e)) if e.is_unique_violation() => {
+                let key = job.idempotency_key.as_deref().unwrap_or_default();
+                match self.by_idempotency_key(key).await? {
+                    Some(existing) => Ok(Insert::Existing(existing)),
+                    None => Err(StoreError::Corrupt(e.to_string())),
+                }
+            }
+            Err(e) => Err(e.into()),
+        }
     }
 
     async fn by_idempotency_key(&self, key: &str) -> Result<Option<JobRecord>, StoreError> {
@@ -474,12 +504,16 @@ mod tests {
     async fn claims_in_order_once_and_requeues_after_a_crash() {
         let dir = tempfile::tempdir().unwrap();
         let s = SqliteStore::open(dir.path()).await.unwrap();
-        s.insert(&job("a", Some("k1"))).await.unwrap();
-        s.insert(&job("b", None)).await.unwrap();
-        assert_eq!(
-            s.insert(&job("c", Some("k1"))).await.unwrap().id,
-            "a",
+        s.insert(&job("a", Some("k1")), 10).await.unwrap();
+        s.insert(&job("b", None), 10).await.unwrap();
+        assert!(
+            matches!(s.insert(&job("c", Some("k1")), 10).await.unwrap(), Insert::Existing(j) if j.id == "a"),
             "idempotency key"
+        );
+        assert_eq!(
+            s.insert(&job("d", None), 2).await.unwrap(),
+            Insert::QueueFull(2),
+            "capacity"
         );
         assert_eq!(s.claim_next(5).await.unwrap().unwrap().id, "a");
         assert_eq!(s.claim_next(5).await.unwrap().unwrap().id, "b");
