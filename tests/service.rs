@@ -874,3 +874,65 @@ async fn regression_concurrent_uploads_never_overfill_the_queue() {
         .unwrap();
     assert_eq!(list["jobs"].as_array().unwrap().len(), 4, "{list}");
 }
+
+#[tokio::test]
+async fn crease_submit_waits_out_a_full_queue_and_makes_one_job() {
+    let (_d, dir) = tmp();
+    let s = Server::start(
+        &dir.join("data"),
+        &["--workers", "0", "--queue-capacity", "1"],
+        &[],
+    );
+    let input = dir.join("in.ply");
+    std::fs::write(&input, cloud(2_000)).unwrap();
+    let first = submit_ok(&s, "pipeline=normals", cloud(500)).await;
+    let submit = |wait: &str| {
+        let mut c = Command::new(env!("CARGO_BIN_EXE_crease"));
+        c.arg("submit")
+            .arg(&input)
+            .args(["--server", &s.url, "--pipeline", "normals", "--wait", wait])
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped());
+        c
+    };
+    // The queue stays full: it waits out --wait, says so, and exits 1 naming queue-full.
+    let t = Instant::now();
+    let o = submit("2s").output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("retrying in") && err.contains("queue-full"),
+        "{err}"
+    );
+    assert!(err.contains("gave up after waiting 2s"), "{err}");
+    assert!(t.elapsed() >= Duration::from_secs(2), "{:?}", t.elapsed());
+    // A slot opens while it waits: the upload goes through, once.
+    let mut child = submit("60s").spawn().unwrap();
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+    let r = client()
+        .delete(format!("{}/v1/jobs/{first}", s.url))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 200);
+    let t = Instant::now();
+    let queued = loop {
+        let list: Value = client()
+            .get(format!("{}/v1/jobs?state=queued", s.url))
+            .send()
+            .await
+            .unwrap()
+            .json()
+            .await
+            .unwrap();
+        let jobs = list["jobs"].as_array().unwrap().clone();
+        if !jobs.is_empty() || t.elapsed() > Duration::from_secs(30) {
+            break jobs;
+        }
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    };
+    let _ = child.kill();
+    let _ = child.wait();
+    assert_eq!(queued.len(), 1, "{queued:?}");
+    assert_eq!(queued[0]["input"]["points"], 2_000);
+}

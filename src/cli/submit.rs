@@ -42,6 +42,14 @@ pub enum SubmitError {
     /// The server could not be reached or broke off.
     #[error("{0}")]
     Connection(String),
+    /// The server stayed busy (429/503) or unreachable for the whole `--wait`.
+    #[error("gave up after waiting {waited}: {last}; raise --wait or retry later")]
+    GaveUp {
+        /// How long it waited, e.g. `10m`.
+        waited: String,
+        /// The last answer, e.g. `429 queue-full`.
+        last: String,
+    },
 }
 
 impl SubmitError {
@@ -79,9 +87,13 @@ pub struct Args {
     /// Record layout of a .bin input.
     #[arg(long, value_enum, default_value_t = BinLayout::Xyz)]
     layout: BinLayout,
-    /// Idempotency key; a retry with the same key reuses the job.
+    /// Idempotency key; a retry with the same key reuses the job (default: a new random key,
+    /// sent on every retry of this upload).
     #[arg(long)]
     idempotency_key: Option<String>,
+    /// How long to wait out a busy server (429, 503) or a lost connection before giving up.
+    #[arg(long, default_value = "10m", value_parser = humantime::parse_duration)]
+    wait: Duration,
 }
 
 /// Runs `crease submit`.
@@ -94,6 +106,7 @@ pub fn run_command(a: Args) -> Result<(), crate::cli::CliError> {
         token: a.token,
         layout: a.layout,
         idempotency_key: a.idempotency_key,
+        wait: a.wait,
     };
     run(opts)?;
     Ok(())
@@ -114,8 +127,10 @@ pub struct SubmitOptions {
     pub token: Option<String>,
     /// Record layout of a `.bin` input.
     pub layout: BinLayout,
-    /// Idempotency key (retries with the same key reuse the job).
+    /// Idempotency key (retries with the same key reuse the job); a random one when absent.
     pub idempotency_key: Option<String>,
+    /// How long to wait out 429/503 answers and lost connections before giving up.
+    pub wait: Duration,
 }
 
 fn conn(e: impl std::fmt::Display) -> SubmitError {
@@ -129,6 +144,64 @@ async fn refused(res: reqwest::Response) -> SubmitError {
         status,
         code: body["code"].as_str().unwrap_or("unknown").to_string(),
         message: body["detail"].as_str().unwrap_or("no details").to_string(),
+    }
+}
+
+/// Longest pause between two upload attempts.
+const MAX_BACKOFF: Duration = Duration::from_secs(60);
+
+/// Sends the upload until it is accepted (202), waiting out 429 and 503 answers (at least
+/// their `Retry-After`) and connection errors with jittered exponential backoff, for at most
+/// `wait`. Other answers end it at once.
+async fn upload(
+    request: impl Fn() -> Result<reqwest::RequestBuilder, SubmitError>,
+    wait: Duration,
+) -> Result<reqwest::Response, SubmitError> {
+    use rand::{Rng, SeedableRng};
+    let start = std::time::Instant::now();
+    let seed = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64)
+        ^ u64::from(std::process::id());
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(seed);
+    let mut backoff = Duration::from_secs(1);
+    loop {
+        let (why, retry_after) = match request()?.send().await {
+            Ok(res) if res.status().as_u16() == 202 => return Ok(res),
+            Ok(res) if matches!(res.status().as_u16(), 429 | 503) => {
+                let after = res
+                    .headers()
+                    .get(reqwest::header::RETRY_AFTER)
+                    .and_then(|v| v.to_str().ok())
+                    .and_then(|v| v.trim().parse::<u64>().ok())
+                    .map(Duration::from_secs);
+                let status = res.status().as_u16();
+                let body: Value = res.json().await.unwrap_or(Value::Null);
+                let code = body["code"].as_str().unwrap_or("busy").to_string();
+                (format!("server busy ({status} {code})"), after)
+            }
+            Ok(res) => return Err(refused(res).await),
+            Err(e) => (format!("connection error: {e}"), None),
+        };
+        let left = wait.saturating_sub(start.elapsed());
+        if left.is_zero() {
+            return Err(SubmitError::GaveUp {
+                waited: humantime::format_duration(wait).to_string(),
+                last: why,
+            });
+        }
+        let pause = retry_after
+            .unwrap_or_default()
+            .max(backoff)
+            .mul_f64(rng.random_range(1.0..1.25))
+            .min(left);
+        eprintln!(
+            "crease submit: {why}; retrying in {:.1} s ({} left of --wait)",
+            pause.as_secs_f64(),
+            humantime::format_duration(Duration::from_secs(left.as_secs()))
+        );
+        tokio::time::sleep(pause).await;
+        backoff = (backoff * 2).min(MAX_BACKOFF);
     }
 }
 
@@ -172,33 +245,42 @@ async fn submit(opts: SubmitOptions) -> Result<String, SubmitError> {
         }
     };
     let spec_path = Path::new(&opts.pipeline);
-    let mut req = auth(client.post(format!("{base}/v1/jobs")));
-    if let Some(k) = &opts.idempotency_key {
-        req = req.header("Idempotency-Key", k);
-    }
-    let req = if opts.pipeline.ends_with(".json") {
-        let spec = tokio::fs::read(spec_path)
-            .await
-            .map_err(|e| SubmitError::Input(format!("cannot read {}: {e}", spec_path.display())))?;
-        let part = reqwest::multipart::Part::bytes(data)
-            .mime_str(ctype)
-            .map_err(conn)?;
-        let spec = reqwest::multipart::Part::bytes(spec)
-            .mime_str("application/json")
-            .map_err(conn)?;
-        req.query(&query).multipart(
-            reqwest::multipart::Form::new()
-                .part("cloud", part)
-                .part("spec", spec),
-        )
-    } else {
-        query.push(("pipeline", opts.pipeline.clone()));
-        req.query(&query).header("content-type", ctype).body(data)
+    let spec =
+        if opts.pipeline.ends_with(".json") {
+            Some(tokio::fs::read(spec_path).await.map_err(|e| {
+                SubmitError::Input(format!("cannot read {}: {e}", spec_path.display()))
+            })?)
+        } else {
+            query.push(("pipeline", opts.pipeline.clone()));
+            None
+        };
+    // Every retry of this upload carries the same key, so the server makes one job at most.
+    let key = opts
+        .idempotency_key
+        .clone()
+        .unwrap_or_else(|| uuid::Uuid::new_v4().to_string());
+    let data = bytes::Bytes::from(data);
+    let request = || -> Result<reqwest::RequestBuilder, SubmitError> {
+        let req = auth(client.post(format!("{base}/v1/jobs")))
+            .header("Idempotency-Key", &key)
+            .query(&query);
+        Ok(match &spec {
+            Some(spec) => {
+                let part = reqwest::multipart::Part::bytes(data.to_vec())
+                    .mime_str(ctype)
+                    .map_err(conn)?;
+                let spec = reqwest::multipart::Part::bytes(spec.clone())
+                    .mime_str("application/json")
+                    .map_err(conn)?;
+                let form = reqwest::multipart::Form::new()
+                    .part("cloud", part)
+                    .part("spec", spec);
+                req.multipart(form)
+            }
+            None => req.header("content-type", ctype).body(data.clone()),
+        })
     };
-    let res = req.send().await.map_err(conn)?;
-    if res.status().as_u16() != 202 {
-        return Err(refused(res).await);
-    }
+    let res = upload(request, opts.wait).await?;
     let job: Value = res.json().await.map_err(conn)?;
     let id = job["id"].as_str().unwrap_or_default().to_string();
     eprintln!("job {id} accepted ({} points)", job["input"]["points"]);
