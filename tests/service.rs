@@ -936,3 +936,111 @@ async fn crease_submit_waits_out_a_full_queue_and_makes_one_job() {
     assert_eq!(queued.len(), 1, "{queued:?}");
     assert_eq!(queued[0]["input"]["points"], 2_000);
 }
+
+/// POSTs `body` over a raw socket, writing all of it before reading anything (as Python's
+/// urllib does); returns the status line and headers, or the I/O error.
+fn post_then_read(url: &str, path: &str, extra: &str, body: &[u8]) -> Result<String, String> {
+    use std::io::{Read, Write};
+    let addr = url.trim_start_matches("http://");
+    let mut sock = std::net::TcpStream::connect(addr).map_err(|e| e.to_string())?;
+    sock.set_read_timeout(Some(Duration::from_secs(30)))
+        .unwrap();
+    let head = format!(
+        "POST {path} HTTP/1.1\r\nHost: {addr}\r\ncontent-type: application/ply\r\ncontent-length: {}\r\n{extra}\r\n",
+        body.len()
+    );
+    sock.write_all(head.as_bytes()).map_err(|e| e.to_string())?;
+    sock.write_all(body)
+        .map_err(|e| format!("writing the body: {e}"))?;
+    let mut buf = vec![0u8; 4096];
+    let n = sock
+        .read(&mut buf)
+        .map_err(|e| format!("reading the answer: {e}"))?;
+    Ok(String::from_utf8_lossy(&buf[..n]).to_string())
+}
+
+#[tokio::test]
+async fn early_answers_are_readable_by_clients_that_send_the_whole_body_first() {
+    let (_d, dir) = tmp();
+    let tokens = dir.join("tokens");
+    std::fs::write(&tokens, "sesame\n").unwrap();
+    let args = [
+        "--workers",
+        "0",
+        "--queue-capacity",
+        "1",
+        "--max-upload-bytes",
+        "3000000",
+    ];
+    let s = Server::start(&dir.join("data"), &args, &[]);
+    let big = cloud(200_000); // 2.4 MB, under the upload limit
+    submit_ok(&s, "pipeline=normals", cloud(100)).await;
+    let url = s.url.clone();
+    let (b, u) = (big.clone(), url.clone());
+    let full = tokio::task::spawn_blocking(move || {
+        post_then_read(&u, "/v1/jobs?pipeline=normals", "", &b)
+    })
+    .await
+    .unwrap()
+    .unwrap();
+    assert!(full.starts_with("HTTP/1.1 429"), "{full}");
+    assert!(
+        full.to_ascii_lowercase().contains("retry-after: 5"),
+        "{full}"
+    );
+    // Just over the upload limit: a readable 413.
+    let over = vec![b'x'; 3_000_100];
+    let u = url.clone();
+    let too_big = tokio::task::spawn_blocking(move || {
+        post_then_read(&u, "/v1/jobs?pipeline=normals", "", &over)
+    })
+    .await
+    .unwrap()
+    .unwrap();
+    assert!(
+        too_big.starts_with("HTTP/1.1 413") || too_big.starts_with("HTTP/1.1 429"),
+        "{too_big}"
+    );
+    // A bad query (400 from the extractor, before the handler runs).
+    let (b, u) = (big.clone(), url.clone());
+    let bad =
+        tokio::task::spawn_blocking(move || post_then_read(&u, "/v1/jobs?format=nonsense", "", &b))
+            .await
+            .unwrap()
+            .unwrap();
+    assert!(bad.starts_with("HTTP/1.1 400"), "{bad}");
+    // Python's standard library, as a scanning farm's script would call it.
+    let py = format!(
+        "import urllib.request, urllib.error\nreq = urllib.request.Request('{url}/v1/jobs?pipeline=normals', data=open('{}', 'rb').read(), headers={{'content-type': 'application/ply'}})\ntry:\n    urllib.request.urlopen(req)\n    print('accepted')\nexcept urllib.error.HTTPError as e:\n    print(e.code, e.headers.get('Retry-After'))\n",
+        {
+            let p = dir.join("big.ply");
+            std::fs::write(&p, &big).unwrap();
+            p.to_str().unwrap().to_string()
+        }
+    );
+    let o = Command::new("python3").args(["-c", &py]).output().unwrap();
+    assert_eq!(
+        String::from_utf8_lossy(&o.stdout).trim(),
+        "429 5",
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    // reqwest streams the body without Expect: it reads the 429 too.
+    let r = post(&s, "pipeline=normals", big.clone()).await;
+    assert_eq!(r.status(), 429);
+    drop(s);
+    // 401 before the body is read, with auth on.
+    let s = Server::start(
+        &dir.join("data2"),
+        &["--workers", "0", "--token-file", tokens.to_str().unwrap()],
+        &[],
+    );
+    let u = s.url.clone();
+    let unauth = tokio::task::spawn_blocking(move || {
+        post_then_read(&u, "/v1/jobs?pipeline=normals", "", &big)
+    })
+    .await
+    .unwrap()
+    .unwrap();
+    assert!(unauth.starts_with("HTTP/1.1 401"), "{unauth}");
+}

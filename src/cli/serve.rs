@@ -37,6 +37,13 @@ pub struct ServeArgs {
     /// Limit on non-streaming requests (uploads included), seconds.
     #[arg(long, default_value_t = 600, env = "CREASE_REQUEST_TIMEOUT")]
     pub request_timeout: u64,
+    /// Bytes of an unread upload read and discarded after an early answer (413, 429, 401,
+    /// 400), so that clients that send the whole body first still read the answer.
+    #[arg(long, default_value_t = 64 << 20, env = "CREASE_DRAIN_MAX_BYTES")]
+    pub drain_max_bytes: u64,
+    /// Longest time spent draining an unread upload, seconds.
+    #[arg(long, default_value_t = 10, env = "CREASE_DRAIN_TIMEOUT")]
+    pub drain_timeout: u64,
     /// File with one bearer token per line; enables auth.
     #[arg(long, env = "CREASE_TOKEN_FILE")]
     pub token_file: Option<PathBuf>,
@@ -85,6 +92,8 @@ fn serve_config(a: ServeArgs) -> Result<Config, CliError> {
         job_timeout: secs(a.job_timeout.max(1)),
         result_ttl: secs(a.result_ttl),
         request_timeout: secs(a.request_timeout.max(1)),
+        drain_max_bytes: a.drain_max_bytes,
+        drain_timeout: secs(a.drain_timeout),
         tokens,
         auth_health: a.auth_health,
         auth_metrics: a.auth_metrics,

@@ -774,6 +774,10 @@ pub fn router(app: Arc<App>) -> Router {
             auth::require_token,
         ))
         .layer(middleware::from_fn_with_state(app.clone(), track))
+        .layer(middleware::from_fn_with_state(
+            app.clone(),
+            super::drain::drain_unread,
+        ))
         .with_state(app)
 }
 

@@ -40,6 +40,10 @@ pub struct Config {
     pub result_ttl: Duration,
     /// Limit on non-streaming requests.
     pub request_timeout: Duration,
+    /// Most unread request-body bytes read and discarded so an early answer stays readable.
+    pub drain_max_bytes: u64,
+    /// Longest time spent draining an unread request body.
+    pub drain_timeout: Duration,
     /// Accepted bearer tokens; empty = no auth.
     pub tokens: Vec<String>,
     /// Whether /healthz and /readyz need a token.
