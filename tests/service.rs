@@ -1044,3 +1044,82 @@ async fn early_answers_are_readable_by_clients_that_send_the_whole_body_first() 
     .unwrap();
     assert!(unauth.starts_with("HTTP/1.1 401"), "{unauth}");
 }
+
+/// Peak resident memory of process `pid`, in MiB (VmHWM).
+fn peak_rss_mib(pid: u32) -> f64 {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap_or_default();
+    status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmHWM:"))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<f64>().ok())
+        .map_or(0.0, |kb| kb / 1024.0)
+}
+
+#[tokio::test]
+async fn overload_every_upload_gets_202_or_429_and_the_queue_drains() {
+    // 20 clients send 50 uploads (10x the queue) of 50k points while 2 workers run them.
+    let (_d, dir) = tmp();
+    let s = Server::start(
+        &dir.join("data"),
+        &["--workers", "2", "--queue-capacity", "5"],
+        &[],
+    );
+    let body = cloud(50_000);
+    let clients = (0..20).map(|c| {
+        let (url, body) = (s.url.clone(), body.clone());
+        tokio::spawn(async move {
+            let mut out = Vec::new();
+            for _ in 0..(if c < 10 { 3 } else { 2 }) {
+                let r = client()
+                    .post(format!("{url}/v1/jobs?pipeline=normals"))
+                    .header("content-type", "application/ply")
+                    .body(body.clone())
+                    .send()
+                    .await;
+                out.push(match r {
+                    Ok(r) if r.status() == 202 => {
+                        let v: Value = r.json().await.unwrap();
+                        Ok(Some(v["id"].as_str().unwrap().to_string()))
+                    }
+                    Ok(r) if r.status() == 429 => Ok(None),
+                    Ok(r) => Err(format!("status {}", r.status())),
+                    Err(e) => Err(format!("{e}")),
+                });
+            }
+            out
+        })
+    });
+    let results: Vec<_> = futures::future::join_all(clients)
+        .await
+        .into_iter()
+        .flat_map(|r| r.unwrap())
+        .collect();
+    assert_eq!(results.len(), 50);
+    let errors: Vec<_> = results.iter().filter_map(|r| r.as_ref().err()).collect();
+    assert!(
+        errors.is_empty(),
+        "requests that were neither 202 nor 429: {errors:?}"
+    );
+    let accepted: Vec<String> = results.into_iter().filter_map(|r| r.unwrap()).collect();
+    assert!(accepted.len() >= 5, "{} accepted", accepted.len());
+    for id in &accepted {
+        let j = wait_state(&s, id, &["succeeded", "failed", "cancelled"], 300).await;
+        assert_eq!(j["state"], "succeeded", "{j}");
+    }
+    let list: Value = client()
+        .get(format!("{}/v1/jobs?state=queued", s.url))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert!(list["jobs"].as_array().unwrap().is_empty(), "{list}");
+    let rss = peak_rss_mib(s.child.id());
+    eprintln!(
+        "overload: {} of 50 accepted, server peak RSS {rss:.0} MiB",
+        accepted.len()
+    );
+    // The bound of docs/results.md (service overload).
+    assert!(rss < 400.0, "peak RSS {rss:.0} MiB");
+}

@@ -94,6 +94,9 @@ struct Channel {
     next: u64,
 }
 
+/// Events a slow subscriber may fall behind by before it skips progress events.
+const LIVE_BUFFER: usize = 256;
+
 /// Most events kept per job for replay; older progress events are dropped first.
 const MAX_LOG: usize = 256;
 
@@ -108,7 +111,7 @@ impl Hub {
         let mut jobs = self.jobs.lock().unwrap_or_else(|p| p.into_inner());
         let ch = jobs.entry(job.to_string()).or_insert_with(|| Channel {
             log: Vec::new(),
-            tx: broadcast::channel(1024).0,
+            tx: broadcast::channel(LIVE_BUFFER).0,
             next: (attempt as u64) << 32,
         });
         f(ch)
@@ -133,6 +136,13 @@ impl Hub {
             ch.log.push(ev.clone());
             let _ = ch.tx.send(ev);
         });
+        if matches!(event, JobEvent::Done { .. }) {
+            // The run is over. Live receivers still get what was sent; a later subscriber is
+            // answered from the job record (the SSE handler synthesises `state` and `done`), so
+            // the log and the channel's buffer, which is allocated whole, are released now
+            // rather than when the reaper removes the job.
+            self.forget(job);
+        }
     }
 
     /// Events after `after`, and a receiver for later ones.
@@ -201,6 +211,37 @@ mod tests {
         assert_eq!(
             (d.kind(), d.data()),
             ("done", json!({"state": "succeeded", "error": null}))
+        );
+    }
+
+    #[test]
+    fn an_ended_run_releases_its_channel_after_live_receivers_got_everything() {
+        let hub = Hub::default();
+        let (_, mut live) = hub.subscribe("j", 0, None);
+        hub.publish("j", 0, &JobEvent::state(JobState::Running));
+        for f in [0.5, 1.0] {
+            let ev = JobEvent::Progress {
+                stage: "s".into(),
+                progress: f,
+            };
+            hub.publish("j", 0, &ev);
+        }
+        let done = JobEvent::Done {
+            state: JobState::Succeeded,
+            error: None,
+        };
+        hub.publish("j", 0, &done);
+        let kinds: Vec<_> = std::iter::from_fn(|| live.try_recv().ok())
+            .map(|e| e.kind)
+            .collect();
+        assert_eq!(
+            kinds,
+            ["state", "progress", "progress", "done"],
+            "live subscriber"
+        );
+        assert!(
+            hub.jobs.lock().unwrap().is_empty(),
+            "the ended run's channel is gone"
         );
     }
 
