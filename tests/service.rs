@@ -1028,6 +1028,44 @@ async fn early_answers_are_readable_by_clients_that_send_the_whole_body_first() 
     // reqwest streams the body without Expect: it reads the 429 too.
     let r = post(&s, "pipeline=normals", big.clone()).await;
     assert_eq!(r.status(), 429);
+    // curl, with its default `Expect: 100-continue` (nothing uploaded) and without it.
+    let file = dir.join("big.ply");
+    for (expect, uploaded_all) in [(None, false), (Some("Expect:"), true)] {
+        let mut c = Command::new("curl");
+        c.args([
+            "-s",
+            "-o",
+            "/dev/null",
+            "-w",
+            "%{http_code} %{size_upload}",
+            "-X",
+            "POST",
+        ])
+        .arg(format!("{url}/v1/jobs?pipeline=normals"))
+        .args(["-H", "content-type: application/ply", "--data-binary"])
+        .arg(format!("@{}", file.display()));
+        if let Some(h) = expect {
+            c.args(["-H", h]);
+        }
+        let Ok(o) = c.output() else {
+            eprintln!(
+                "curl is not installed; its two cases were checked by hand (docs/results.md)"
+            );
+            break;
+        };
+        let out = String::from_utf8_lossy(&o.stdout).to_string();
+        let uploaded: u64 = out
+            .split(' ')
+            .nth(1)
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(0);
+        assert!(out.starts_with("429 "), "{expect:?}: {out}");
+        assert_eq!(
+            uploaded == big.len() as u64,
+            uploaded_all,
+            "{expect:?}: {out}"
+        );
+    }
     drop(s);
     // 401 before the body is read, with auth on.
     let s = Server::start(
