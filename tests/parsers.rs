@@ -1,10 +1,125 @@
 //! Property tests for every reader: arbitrary and mutated bytes never panic, and clouds
 //! round-trip exactly through each writer.
 
-use crease::core::cloud::{AttrData, PointCloud};
-use crease::io::{bin, obj, off, ply, stl, xyz, BinLayout};
-use glam::Vec3;
+use crease::core::cloud::{AttrData, Georef, PointCloud, Quantum};
+use crease::io::{bin, e57, las, obj, off, ply, stl, xyz, BinLayout};
+use glam::{DVec3, Vec3};
 use proptest::prelude::*;
+
+/// A two-scan E57 file: scan 0 at the origin, scan 1 posed (turned 90° about z, moved to
+/// (1000, 2000, 30)); both with intensity and `nor:` normals (+x in each scan's frame).
+fn two_scan_e57() -> Vec<u8> {
+    use ::e57::{
+        E57Writer, Extension, Quaternion, Record, RecordDataType, RecordName, RecordValue,
+        Transform, Translation,
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("scan.e57");
+    let mut w = E57Writer::from_file(&path, "crease-test").unwrap();
+    w.register_extension(Extension::new(
+        "nor",
+        "http://www.libe57.org/E57_NOR_surface_normals.txt",
+    ))
+    .unwrap();
+    let normal = |n: &str| Record {
+        name: RecordName::Unknown {
+            namespace: "nor".into(),
+            name: n.into(),
+        },
+        data_type: RecordDataType::F32,
+    };
+    let proto = || {
+        vec![
+            Record::CARTESIAN_X_F64,
+            Record::CARTESIAN_Y_F64,
+            Record::CARTESIAN_Z_F64,
+            Record::INTENSITY_UNIT_F32,
+            normal("normalX"),
+            normal("normalY"),
+            normal("normalZ"),
+        ]
+    };
+    let h = std::f64::consts::FRAC_1_SQRT_2;
+    for (scan, pose) in [
+        (0, None),
+        (
+            1,
+            Some(Transform {
+                rotation: Quaternion {
+                    w: h,
+                    x: 0.0,
+                    y: 0.0,
+                    z: h,
+                },
+                translation: Translation {
+                    x: 1000.0,
+                    y: 2000.0,
+                    z: 30.0,
+                },
+            }),
+        ),
+    ] {
+        let mut pc = w.add_pointcloud(&format!("scan-{scan}"), proto()).unwrap();
+        pc.set_transform(pose);
+        for i in 0..50 {
+            let t = i as f64 * 0.01;
+            pc.add_point(vec![
+                RecordValue::Double(1.0 + t),
+                RecordValue::Double(t),
+                RecordValue::Double(0.5),
+                RecordValue::Single(0.5),
+                RecordValue::Single(1.0),
+                RecordValue::Single(0.0),
+                RecordValue::Single(0.0),
+            ])
+            .unwrap();
+        }
+        pc.finalize().unwrap();
+    }
+    w.finalize().unwrap();
+    drop(w);
+    std::fs::read(&path).unwrap()
+}
+
+/// A small LAS/LAZ file at UTM-sized coordinates.
+fn valid_las(compressed: bool) -> Vec<u8> {
+    let q = Quantum {
+        scale: DVec3::splat(0.01),
+        offset: DVec3::new(300_000.0, 5_000_000.0, 0.0),
+    };
+    let g = Georef::centred(
+        DVec3::new(300_000.0, 5_000_000.0, 0.0),
+        DVec3::new(300_010.0, 5_000_010.0, 5.0),
+        Some(q),
+    );
+    let mut c = PointCloud::from_positions(
+        (0..40)
+            .map(|i| Vec3::new(i as f32 * 0.1, 0.5, 0.25))
+            .collect(),
+    );
+    c.georef = Some(g);
+    c.normals = Some(vec![Vec3::Z; 40]);
+    c.set_attribute("sharpness", AttrData::F32(vec![0.5; 40]))
+        .unwrap();
+    las::to_bytes(&c, compressed).unwrap()
+}
+
+#[test]
+fn e57_scans_merge_with_their_poses_applied_to_points_and_normals() {
+    let c = e57::parse(&two_scan_e57()).unwrap();
+    assert_eq!(c.len(), 100);
+    // Scan 0 as written; scan 1 turned (x, y) -> (-y, x) and moved.
+    assert!((c.world(0) - DVec3::new(1.0, 0.0, 0.5)).length() < 1e-5);
+    assert!(
+        (c.world(50) - DVec3::new(1000.0, 2001.0, 30.5)).length() < 1e-4,
+        "{}",
+        c.world(50)
+    );
+    let n = c.normals.as_ref().unwrap();
+    assert!((n[0] - Vec3::X).length() < 1e-5);
+    assert!((n[50] - Vec3::Y).length() < 1e-5, "{}", n[50]);
+    assert!(c.attribute("intensity").is_some());
+}
 
 fn cloud_strategy() -> impl Strategy<Value = PointCloud> {
     (1usize..40, any::<bool>(), any::<bool>()).prop_flat_map(|(n, normals, attrs)| {
@@ -42,6 +157,8 @@ proptest! {
 
     #[test]
     fn arbitrary_bytes_never_panic(bytes in prop::collection::vec(any::<u8>(), 0..512)) {
+        let _ = las::parse(&bytes);
+        let _ = e57::parse(&bytes);
         let _ = ply::parse(&bytes);
         let _ = bin::parse(&bytes, BinLayout::Xyzn);
         let _ = xyz::parse(&bytes);
@@ -69,6 +186,38 @@ proptest! {
         let keep = cut.index(b.len() + 1);
         let _ = ply::parse(&b);
         let _ = ply::parse(&b[..keep]);
+    }
+
+    #[test]
+    fn mutated_las_laz_and_e57_never_panic(kind in 0usize..3, edits in prop::collection::vec((any::<prop::sample::Index>(), any::<u8>()), 1..8), cut in any::<prop::sample::Index>()) {
+        let mut b = match kind {
+            0 => valid_las(false),
+            1 => valid_las(true),
+            _ => two_scan_e57(),
+        };
+        let keep = cut.index(b.len() + 1);
+        let _ = las::parse(&b[..keep]);
+        let _ = e57::parse(&b[..keep]);
+        for (i, v) in edits {
+            let k = i.index(b.len());
+            b[k] = v;
+        }
+        let _ = las::parse(&b);
+        let _ = e57::parse(&b);
+    }
+
+    #[test]
+    fn las_round_trips_world_coordinates_and_columns(c in cloud_strategy(), compressed in any::<bool>()) {
+        let back = las::parse(&las::to_bytes(&c, compressed).unwrap()).unwrap();
+        prop_assert_eq!(back.len(), c.len());
+        let reach = c.positions.iter().fold(1e-6f64, |m, p| m.max(p.abs().max_element() as f64));
+        for i in 0..c.len() {
+            // f32 positions about a centred origin: exact to the grid, within f32 of the extent.
+            prop_assert!((back.world(i) - c.positions[i].as_dvec3()).abs().max_element() <= reach * 1e-7);
+        }
+        prop_assert_eq!(&back.normals, &c.normals);
+        prop_assert_eq!(back.attribute("sharpness"), c.attribute("sharpness"));
+        prop_assert_eq!(back.attribute("patch"), c.attribute("patch"));
     }
 
     #[test]

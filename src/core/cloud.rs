@@ -1,6 +1,6 @@
 //! Point cloud type: positions and normals as separate arrays plus named per-point columns.
 
-use glam::Vec3;
+use glam::{DVec3, Vec3};
 use thiserror::Error;
 
 /// Errors from building or validating a point cloud.
@@ -82,15 +82,60 @@ pub enum NonFinitePolicy {
     Drop,
 }
 
+/// A source's integer coordinate grid: `world = raw × scale + offset` (LAS headers).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Quantum {
+    /// Size of one step on each axis, in world units.
+    pub scale: DVec3,
+    /// World coordinate of raw value 0 on each axis.
+    pub offset: DVec3,
+}
+
+/// Where a cloud's f32 positions sit in the world, for scanner coordinates too large for f32.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Georef {
+    /// World coordinate of the local origin: `world = origin + position`, in f64.
+    pub origin: DVec3,
+    /// The source's coordinate grid, kept so that outputs land back on it.
+    pub quantum: Option<Quantum>,
+}
+
+impl Georef {
+    /// An origin near the centre of `lo..hi` (world units), rounded to whole units so that
+    /// it stays readable; f32 positions then keep precision relative to the extent.
+    pub fn centred(lo: DVec3, hi: DVec3, quantum: Option<Quantum>) -> Self {
+        Self {
+            origin: ((lo + hi) * 0.5).round(),
+            quantum,
+        }
+    }
+
+    /// The world coordinate of local position `p`, snapped onto the source's grid if any.
+    pub fn world(&self, p: Vec3) -> DVec3 {
+        let w = self.origin + p.as_dvec3();
+        match self.quantum {
+            Some(q) => ((w - q.offset) / q.scale).round() * q.scale + q.offset,
+            None => w,
+        }
+    }
+
+    /// The local f32 position of world coordinate `w`.
+    pub fn local(&self, w: DVec3) -> Vec3 {
+        (w - self.origin).as_vec3()
+    }
+}
+
 /// A point cloud: positions, optional unit normals and named attribute columns.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct PointCloud {
-    /// Point positions in input units.
+    /// Point positions in input units, relative to `georef`'s origin when there is one.
     pub positions: Vec<Vec3>,
     /// Unit normals, one per point, when known.
     pub normals: Option<Vec<Vec3>>,
     /// Extra per-point columns in insertion order.
     pub attributes: Vec<Attribute>,
+    /// World placement of large scanner coordinates; `None` when positions are the world.
+    pub georef: Option<Georef>,
 }
 
 impl PointCloud {
@@ -100,6 +145,7 @@ impl PointCloud {
             positions,
             normals: None,
             attributes: Vec::new(),
+            georef: None,
         }
     }
 
@@ -163,6 +209,43 @@ impl PointCloud {
                 AttrData::U32(v) => v.resize(len, 0),
             }
         }
+    }
+
+    /// The world coordinate of point `i` in f64 (its position plus the origin, if any).
+    pub fn world(&self, i: usize) -> DVec3 {
+        match &self.georef {
+            Some(g) => g.world(self.positions[i]),
+            None => self.positions[i].as_dvec3(),
+        }
+    }
+
+    /// Appends every point of `other`, which must have the same normals and columns.
+    pub fn concat(&mut self, other: PointCloud) -> Result<(), CloudError> {
+        let same_columns = self.attributes.len() == other.attributes.len()
+            && self.normals.is_some() == other.normals.is_some()
+            && self.attributes.iter().zip(&other.attributes).all(|(a, b)| {
+                a.name == b.name
+                    && std::mem::discriminant(&a.data) == std::mem::discriminant(&b.data)
+            });
+        if !same_columns {
+            return Err(CloudError::LengthMismatch {
+                name: "columns of an appended chunk".into(),
+                expected: self.attributes.len(),
+                got: other.attributes.len(),
+            });
+        }
+        self.positions.extend(other.positions);
+        if let (Some(a), Some(b)) = (&mut self.normals, other.normals) {
+            a.extend(b);
+        }
+        for (a, b) in self.attributes.iter_mut().zip(other.attributes) {
+            match (&mut a.data, b.data) {
+                (AttrData::F32(x), AttrData::F32(y)) => x.extend(y),
+                (AttrData::U32(x), AttrData::U32(y)) => x.extend(y),
+                _ => {}
+            }
+        }
+        Ok(())
     }
 
     /// Axis-aligned bounding box `(min, max)`; `None` when empty.

@@ -60,7 +60,12 @@ pub fn to_bytes(cloud: &PointCloud, layout: BinLayout) -> Result<Vec<u8>, String
         _ => None,
     };
     let intensity = cloud.attribute("intensity");
-    for (i, p) in cloud.positions.iter().enumerate() {
+    for i in 0..cloud.len() {
+        // float32 records hold world coordinates, as precisely as f32 allows.
+        let p = match cloud.georef {
+            Some(_) => cloud.world(i).as_vec3(),
+            None => cloud.positions[i],
+        };
         for v in p.to_array() {
             out.extend_from_slice(&v.to_le_bytes());
         }

@@ -4,7 +4,10 @@
 //! the path-level functions add the file name to every error.
 
 pub mod bin;
+pub mod e57;
+pub mod extra_bytes;
 pub mod graph;
+pub mod las;
 pub mod npy;
 pub mod obj;
 pub mod off;
@@ -125,6 +128,12 @@ pub enum Format {
     Off,
     /// Stereolithography (meshes).
     Stl,
+    /// ASPRS LAS.
+    Las,
+    /// LAS compressed with LASzip.
+    Laz,
+    /// ASTM E57 (read only).
+    E57,
 }
 
 /// The format named by `path`'s extension, case-insensitively.
@@ -137,11 +146,15 @@ pub fn format_of(path: &Path) -> Option<Format> {
         "obj" => Format::Obj,
         "off" => Format::Off,
         "stl" => Format::Stl,
+        "las" => Format::Las,
+        "laz" => Format::Laz,
+        "e57" => Format::E57,
         _ => return None,
     })
 }
 
-const CLOUD_FORMATS: &str = ".ply, .bin or .xyz";
+const CLOUD_FORMATS: &str = ".ply, .bin, .xyz, .las, .laz or .e57 (read only)";
+const CLOUD_OUTPUTS: &str = ".ply, .bin, .xyz, .las or .laz";
 const MESH_FORMATS: &str = ".obj, .off, .stl or .ply with faces";
 
 fn read_bytes(path: &Path) -> Result<Vec<u8>, IoError> {
@@ -194,15 +207,18 @@ fn parse_mesh(fmt: Format, bytes: &[u8]) -> Result<TriMesh, String> {
             if p.faces.is_empty() {
                 return Err("the PLY file has no faces; a mesh needs a face element".into());
             }
+            let c = &p.cloud;
             Ok(TriMesh {
-                vertices: p.cloud.positions,
+                vertices: (0..c.len()).map(|i| c.world(i).as_vec3()).collect(),
                 faces: p.faces,
             })
         }
         Format::Obj => obj::parse(bytes),
         Format::Off => off::parse(bytes),
         Format::Stl => stl::parse(bytes),
-        Format::Bin | Format::Xyz => Err(format!("this format holds no faces; use {MESH_FORMATS}")),
+        Format::Bin | Format::Xyz | Format::Las | Format::Laz | Format::E57 => {
+            Err(format!("this format holds no faces; use {MESH_FORMATS}"))
+        }
     }
 }
 
@@ -225,7 +241,7 @@ pub fn is_mesh_file(path: &Path) -> bool {
 pub fn write_cloud(path: &Path, cloud: &PointCloud, opts: &WriteOptions) -> Result<(), IoError> {
     let fmt = format_of(path).ok_or_else(|| IoError::UnknownFormat {
         path: path.to_path_buf(),
-        expected: CLOUD_FORMATS,
+        expected: CLOUD_OUTPUTS,
     })?;
     let bytes = encode_cloud(fmt, cloud, opts).map_err(malformed(path))?;
     write_atomic(path, &bytes)
@@ -238,6 +254,8 @@ pub fn decode_cloud(fmt: Format, bytes: &[u8], layout: BinLayout) -> Result<Poin
         Format::Ply => ply::parse(bytes).map(|p| p.cloud),
         Format::Bin => bin::parse(bytes, layout),
         Format::Xyz => xyz::parse(bytes),
+        Format::Las | Format::Laz => las::parse(bytes),
+        Format::E57 => e57::parse(bytes),
         Format::Obj | Format::Off | Format::Stl => {
             parse_mesh(fmt, bytes).map(|m| PointCloud::from_positions(m.vertices))
         }
@@ -254,7 +272,9 @@ pub fn encode_cloud(
         Format::Ply => Ok(ply::to_bytes(cloud, opts.ascii)),
         Format::Bin => bin::to_bytes(cloud, opts.layout),
         Format::Xyz => xyz::to_bytes(cloud),
-        _ => Err(format!("clouds are written as {CLOUD_FORMATS}")),
+        Format::Las => las::to_bytes(cloud, false),
+        Format::Laz => las::to_bytes(cloud, true),
+        _ => Err(format!("clouds are written as {CLOUD_OUTPUTS}")),
     }
 }
 

@@ -3,14 +3,14 @@
 
 use std::io::{Cursor, Write};
 
-use glam::Vec3;
+use glam::{DVec3, Vec3};
 use ply_rs_bw::parser::{Parser, Reader};
 use ply_rs_bw::ply::{
     Addable, DefaultElement, ElementDef, Encoding, Header, Property, PropertyDef, PropertyType,
     ScalarType,
 };
 
-use crate::core::cloud::{AttrData, PointCloud};
+use crate::core::cloud::{AttrData, Georef, PointCloud};
 
 /// What a PLY file holds: the vertex cloud and, for meshes, triangles (polygons fanned).
 #[derive(Debug, Clone, Default)]
@@ -143,8 +143,11 @@ struct VertexSink {
     attrs: Vec<Vec<f64>>,
     has_normals: bool,
     positions: Vec<Vec3>,
+    /// World positions, for double coordinates (kept exact through a georef).
+    world: Vec<DVec3>,
+    double: bool,
     normals: Vec<Vec3>,
-    row_pos: [f32; 3],
+    row_pos: [f64; 3],
     row_nrm: [f32; 3],
 }
 
@@ -154,7 +157,13 @@ impl VertexSink {
         let mut attr_names = Vec::new();
         let mut attr_int = Vec::new();
         let mut seen = [false; 6];
+        let mut double = false;
         for p in def.properties.values() {
+            if let (PropertyType::Scalar(ScalarType::Double), Some(Slot::Pos(_))) =
+                (&p.data_type, slot_of(&p.name))
+            {
+                double = true;
+            }
             let slot = match (&p.data_type, slot_of(&p.name)) {
                 (PropertyType::Scalar(_), Some(s)) => {
                     let k = match s {
@@ -189,6 +198,8 @@ impl VertexSink {
             attrs: vec![Vec::new(); n],
             has_normals,
             positions: Vec::new(),
+            world: Vec::new(),
+            double,
             normals: Vec::new(),
             row_pos: [0.0; 3],
             row_nrm: [0.0; 3],
@@ -196,7 +207,11 @@ impl VertexSink {
     }
 
     fn reserve(&mut self, n: usize) {
-        self.positions.reserve_exact(n);
+        if self.double {
+            self.world.reserve_exact(n);
+        } else {
+            self.positions.reserve_exact(n);
+        }
         if self.has_normals {
             self.normals.reserve_exact(n);
         }
@@ -208,7 +223,7 @@ impl VertexSink {
     #[inline(always)]
     fn set(&mut self, k: usize, v: f64) {
         match self.slots[k] {
-            Some(Slot::Pos(i)) => self.row_pos[i] = v as f32,
+            Some(Slot::Pos(i)) => self.row_pos[i] = v,
             Some(Slot::Normal(i)) => self.row_nrm[i] = v as f32,
             Some(Slot::Attr(i)) => self.attrs[i].push(v),
             None => {}
@@ -217,14 +232,39 @@ impl VertexSink {
 
     #[inline(always)]
     fn end_row(&mut self) {
-        self.positions.push(Vec3::from_array(self.row_pos));
+        if self.double {
+            self.world.push(DVec3::from_array(self.row_pos));
+        } else {
+            self.positions
+                .push(DVec3::from_array(self.row_pos).as_vec3());
+        }
         if self.has_normals {
             self.normals.push(Vec3::from_array(self.row_nrm));
         }
     }
 
     fn finish(self) -> Result<PointCloud, String> {
-        let mut cloud = PointCloud::from_positions(self.positions);
+        let mut cloud = if self.double {
+            let lo = self.world.iter().fold(DVec3::INFINITY, |a, b| a.min(*b));
+            let hi = self
+                .world
+                .iter()
+                .fold(DVec3::NEG_INFINITY, |a, b| a.max(*b));
+            let g = if lo.is_finite() && hi.is_finite() {
+                Georef::centred(lo, hi, None)
+            } else {
+                Georef {
+                    origin: DVec3::ZERO,
+                    quantum: None,
+                }
+            };
+            let mut c =
+                PointCloud::from_positions(self.world.iter().map(|w| g.local(*w)).collect());
+            c.georef = Some(g);
+            c
+        } else {
+            PointCloud::from_positions(self.positions)
+        };
         if self.has_normals {
             cloud.normals = Some(self.normals);
         }
@@ -448,11 +488,14 @@ pub fn write_header(out: &mut Vec<u8>, ascii: bool, comment: &str, elements: &[E
 /// Serialises `cloud` as PLY: binary little-endian, or ASCII when `ascii`.
 pub fn to_bytes(cloud: &PointCloud, ascii: bool) -> Vec<u8> {
     let cols = columns(cloud);
-    let mut names: Vec<(&str, ScalarType)> = vec![
-        ("x", ScalarType::Float),
-        ("y", ScalarType::Float),
-        ("z", ScalarType::Float),
-    ];
+    // Georeferenced clouds keep their world coordinates: x y z as double.
+    let pos_ty = if cloud.georef.is_some() {
+        ScalarType::Double
+    } else {
+        ScalarType::Float
+    };
+    let mut names: Vec<(&str, ScalarType)> =
+        vec![("x", pos_ty.clone()), ("y", pos_ty.clone()), ("z", pos_ty)];
     if cloud.normals.is_some() {
         names.extend([
             ("nx", ScalarType::Float),
@@ -470,9 +513,13 @@ pub fn to_bytes(cloud: &PointCloud, ascii: bool) -> Vec<u8> {
     );
     for i in 0..cloud.len() {
         let p = cloud.positions[i].to_array();
+        let w = cloud.georef.map(|g| g.world(cloud.positions[i]).to_array());
         let n = cloud.normals.as_ref().map(|n| n[i].to_array());
         if ascii {
-            let mut line = format!("{} {} {}", p[0], p[1], p[2]);
+            let mut line = match w {
+                Some(w) => format!("{} {} {}", w[0], w[1], w[2]),
+                None => format!("{} {} {}", p[0], p[1], p[2]),
+            };
             if let Some(n) = n {
                 line += &format!(" {} {} {}", n[0], n[1], n[2]);
             }
@@ -486,7 +533,15 @@ pub fn to_bytes(cloud: &PointCloud, ascii: bool) -> Vec<u8> {
             line.push('\n');
             out.extend_from_slice(line.as_bytes());
         } else {
-            for v in p.iter().chain(n.iter().flatten()) {
+            match w {
+                Some(w) => w
+                    .iter()
+                    .for_each(|v| out.extend_from_slice(&v.to_le_bytes())),
+                None => p
+                    .iter()
+                    .for_each(|v| out.extend_from_slice(&v.to_le_bytes())),
+            }
+            for v in n.iter().flatten() {
                 out.extend_from_slice(&v.to_le_bytes());
             }
             for c in &cols {
@@ -551,7 +606,7 @@ mod tests {
         }
         b.extend_from_slice(&(-4i16).to_be_bytes());
         let c = parse(&b).unwrap().cloud;
-        assert_eq!(c.positions, vec![Vec3::new(1.0, 2.0, 3.0)]);
+        assert_eq!(c.world(0), glam::DVec3::new(1.0, 2.0, 3.0));
         assert_eq!(c.normals, Some(vec![Vec3::Y]));
         assert_eq!(c.attribute("weird"), Some(&AttrData::F32(vec![-4.0])));
     }

@@ -73,7 +73,13 @@ pub fn to_bytes(cloud: &PointCloud) -> Result<Vec<u8>, String> {
     }
     let mut s = String::with_capacity(cloud.len() * 40);
     for (i, p) in cloud.positions.iter().enumerate() {
-        let _ = write!(s, "{} {} {}", p.x, p.y, p.z);
+        let _ = match cloud.georef {
+            Some(g) => {
+                let w = g.world(*p);
+                write!(s, "{} {} {}", w.x, w.y, w.z)
+            }
+            None => write!(s, "{} {} {}", p.x, p.y, p.z),
+        };
         if let Some(n) = &cloud.normals {
             let _ = write!(s, " {} {} {}", n[i].x, n[i].y, n[i].z);
         }
