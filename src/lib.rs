@@ -15,6 +15,7 @@ pub mod features;
 pub mod io;
 pub mod local;
 pub mod pipeline;
+pub mod render;
 
 #[cfg(feature = "cli")]
 pub mod cli;

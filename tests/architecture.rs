@@ -14,12 +14,14 @@ fn allowed(layer: &str) -> &'static [&'static str] {
         "features" => &["core", "local", "io", "features"],
         "data" => &["core", "local", "io", "data"],
         "pipeline" => &["core", "local", "io", "features", "pipeline"],
+        "render" => &["core", "render"],
         "service::jobs" => &["core", "io", "features", "pipeline", "service::jobs"],
         "service::http" => &[
             "core",
             "io",
             "features",
             "pipeline",
+            "render",
             "service::jobs",
             "service::http",
         ],
@@ -33,7 +35,7 @@ fn allowed(layer: &str) -> &'static [&'static str] {
             "service::http",
         ],
         "cli" => &[
-            "core", "local", "io", "features", "data", "pipeline", "service", "cli",
+            "core", "local", "io", "features", "data", "pipeline", "render", "service", "cli",
         ],
         "lib" => &[],
         other => panic!("module layer `{other}` is not in ARCHITECTURE.md; add it there and here"),

@@ -485,3 +485,184 @@ fn smooth_segment_and_edges_run_on_a_noisy_cube() {
         "nope.ply",
     );
 }
+
+/// Writes `n` points of a lidar-like tile (UTM coordinates, 1 mm grid, RGB) as LAS/LAZ.
+fn write_lidar(path: &Path, n: u64) {
+    use las::point::{Classification, Format};
+    use las::{Builder, Color, Point, Transform, Writer};
+    let mut b = Builder::from((1, 4));
+    b.point_format = Format::new(7).unwrap();
+    b.transforms.x = Transform {
+        scale: 0.001,
+        offset: 512_000.0,
+    };
+    b.transforms.y = Transform {
+        scale: 0.001,
+        offset: 5_400_000.0,
+    };
+    b.transforms.z = Transform {
+        scale: 0.001,
+        offset: 0.0,
+    };
+    let mut w = Writer::from_path(path, b.into_header().unwrap()).unwrap();
+    for i in 0..n {
+        let (u, v) = ((i % 2000) as f64 * 0.5, (i / 2000) as f64 * 0.5);
+        w.write_point(Point {
+            x: 512_000.0 + u + 0.0004 * (i % 7) as f64,
+            y: 5_400_000.0 + v,
+            z: 300.0 + (u / 40.0).sin() * 3.0,
+            intensity: (i % 60_000) as u16,
+            return_number: 1,
+            number_of_returns: 1,
+            classification: Classification::Ground,
+            gps_time: Some(i as f64),
+            color: Some(Color::new(1000, 2000, 3000)),
+            ..Default::default()
+        })
+        .unwrap();
+    }
+    w.close().unwrap();
+}
+
+/// Runs crease and returns its peak resident memory in MiB (VmHWM, polled from /proc).
+fn peak_rss_mib(args: &[&str]) -> f64 {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_crease"))
+        .args(args)
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let status = format!("/proc/{}/status", child.id());
+    let mut peak_kib = 0u64;
+    loop {
+        if let Ok(s) = std::fs::read_to_string(&status) {
+            if let Some(v) = s.lines().find_map(|l| l.strip_prefix("VmHWM:")) {
+                let kib = v.trim().trim_end_matches("kB").trim().parse().unwrap_or(0);
+                peak_kib = peak_kib.max(kib);
+            }
+        }
+        if let Some(st) = child.try_wait().unwrap() {
+            assert!(st.success(), "crease {args:?} failed");
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    peak_kib as f64 / 1024.0
+}
+
+#[test]
+fn laz_streams_through_info_and_convert_in_bounded_memory() {
+    let f = Fixture::new();
+    let (small, big) = (f.p("small.laz"), f.p("big.laz"));
+    write_lidar(Path::new(&small), 200_000);
+    write_lidar(Path::new(&big), 6_000_000);
+    let info = json(&ok(&["info", &big, "--json"]));
+    assert_eq!(info["points"], 6_000_000);
+    assert_eq!(info["header"]["kind"], "las");
+    assert_eq!(info["header"]["point_format"], 7);
+    assert_eq!(info["header"]["scale"][0], 0.001);
+    assert_eq!(info["delta_sample"], 200_000);
+    let d = info["delta"].as_f64().unwrap();
+    assert!((0.2..0.6).contains(&d), "delta {d} of a 0.5 m grid");
+    // Thirty times the points, the same memory: each command's peak stays under a bound
+    // that the whole 6M-point cloud (over 150 MiB as f32 columns alone) could not fit in.
+    for (src, tag) in [(&small, "s"), (&big, "b")] {
+        let las_out = f.p(&format!("{tag}.las"));
+        let ply_out = f.p(&format!("{tag}.ply"));
+        let peaks = [
+            peak_rss_mib(&["info", src]),
+            peak_rss_mib(&["convert", src, &las_out]),
+            peak_rss_mib(&["convert", src, &ply_out]),
+        ];
+        for p in peaks {
+            assert!(p < 140.0, "{src}: peak RSS {p:.0} MiB ({peaks:?})");
+        }
+    }
+    // LAZ -> LAS -> LAZ keeps every record; LAS -> PLY keeps the grid, so PLY -> LAS is exact.
+    let back = f.p("back.laz");
+    ok(&["convert", &f.p("s.las"), &back]);
+    let a = json(&ok(&["info", &small, "--json"]));
+    let b = json(&ok(&["info", &back, "--json"]));
+    assert_eq!(a["bbox"], b["bbox"]);
+    assert_eq!(a["attributes"], b["attributes"]);
+    let again = f.p("again.las");
+    ok(&["convert", &f.p("s.ply"), &again]);
+    let c = json(&ok(&["info", &again, "--json"]));
+    assert_eq!(c["header"]["scale"], a["header"]["scale"]);
+    assert_eq!(c["header"]["offset"], a["header"]["offset"]);
+    assert_eq!(c["bbox"], a["bbox"]);
+    // PLY output of a georeferenced cloud writes double x y z.
+    let head = std::fs::read(f.p("s.ply")).unwrap();
+    let head = String::from_utf8_lossy(&head[..400]);
+    assert!(head.contains("property double x"), "{head}");
+}
+
+#[test]
+fn smoothing_a_las_scan_keeps_its_world_coordinates() {
+    let f = Fixture::new();
+    let las_in = f.p("tile.las");
+    write_lidar(Path::new(&las_in), 20_000);
+    let out = f.p("smoothed.laz");
+    ok(&["project", &las_in, "-o", &out, "--radius", "3"]);
+    let a = json(&ok(&["info", &las_in, "--json"]));
+    let b = json(&ok(&["info", &out, "--json"]));
+    assert_eq!(b["points"], 20_000);
+    for k in 0..2 {
+        let (lo_a, lo_b) = (
+            a["bbox"]["min"][k].as_f64().unwrap(),
+            b["bbox"]["min"][k].as_f64().unwrap(),
+        );
+        // Projection moves points by millimetres, not by the 5e6 of the origin.
+        assert!((lo_a - lo_b).abs() < 0.5, "axis {k}: {lo_a} vs {lo_b}");
+    }
+    assert_eq!(b["header"]["offset"], a["header"]["offset"]);
+    let attrs = b["attributes"].as_array().unwrap();
+    for col in ["nx", "intensity", "red"] {
+        assert!(attrs.iter().any(|v| v == col), "{col} missing: {attrs:?}");
+    }
+}
+
+#[test]
+fn render_draws_deterministic_pictures_and_names_what_is_missing() {
+    let f = Fixture::new();
+    let cloud = f.p("cubes.ply");
+    ok(&[
+        "synth", "cubes", "-o", &cloud, "--points", "5000", "--seed", "3",
+    ]);
+    let (a, b) = (f.p("a.png"), f.p("b.png"));
+    ok(&[
+        "render", &cloud, "-o", &a, "--color", "normal", "--size", "640x480",
+    ]);
+    ok(&[
+        "render", &cloud, "-o", &b, "--color", "normal", "--size", "640x480",
+    ]);
+    let (pa, pb) = (std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
+    assert_eq!(pa, pb, "the same input gives the same picture");
+    assert_eq!(&pa[..8], b"\x89PNG\r\n\x1a\n");
+    // 640x480 in the IHDR chunk.
+    assert_eq!(&pa[16..24], &[0, 0, 2, 128, 0, 0, 1, 224]);
+    let d2m = f.p("d2m.png");
+    ok(&[
+        "render",
+        &cloud,
+        "-o",
+        &d2m,
+        "--color",
+        "d2m",
+        "--reference",
+        &f.p("cube.obj"),
+    ]);
+    assert_ne!(std::fs::read(&d2m).unwrap(), pa);
+    assert_bad_input(
+        &["render", &cloud, "-o", &d2m, "--color", "d2m"],
+        "--reference",
+    );
+    assert_bad_input(
+        &["render", &cloud, "-o", &d2m, "--color", "patch"],
+        "'patch'",
+    );
+    assert_bad_input(
+        &["render", &cloud, "-o", &d2m, "--size", "10x10"],
+        "out of range",
+    );
+    assert_bad_input(&["render", &cloud, "-o", &f.p("x.jpg")], ".png");
+}

@@ -1161,3 +1161,74 @@ async fn overload_every_upload_gets_202_or_429_and_the_queue_drains() {
     // The bound of docs/results.md (service overload).
     assert!(rss < 400.0, "peak RSS {rss:.0} MiB");
 }
+
+#[tokio::test]
+async fn las_uploads_come_back_as_laz_on_their_grid_and_as_a_preview() {
+    use crease::core::cloud::{Georef, Quantum};
+    use crease::io::las;
+    let (_d, dir) = tmp();
+    let s = Server::start(&dir.join("data"), &["--workers", "1"], &[]);
+    // A sphere scan placed at UTM coordinates on a 1 mm grid.
+    let c = sample_uniform(&shapes::icosphere(10.0, 4), 4_000, 3);
+    let q = Quantum {
+        scale: glam::DVec3::splat(0.001),
+        offset: glam::DVec3::new(430_000.0, 4_500_000.0, 0.0),
+    };
+    let origin = glam::DVec3::new(430_100.0, 4_500_100.0, 50.0);
+    let mut scan = crease::core::cloud::PointCloud::from_positions(c.positions);
+    scan.georef = Some(Georef {
+        origin,
+        quantum: Some(q),
+    });
+    let world: Vec<glam::DVec3> = (0..scan.len()).map(|i| scan.world(i)).collect();
+    let body = las::to_bytes(&scan, false).unwrap();
+    let r = client()
+        .post(format!("{}/v1/jobs?pipeline=normals", s.url))
+        .header("content-type", "application/vnd.las")
+        .body(body)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 202, "{:?}", r.text().await);
+    let id = r.json::<Value>().await.unwrap()["id"]
+        .as_str()
+        .unwrap()
+        .to_string();
+    let j = wait_state(&s, &id, &["succeeded", "failed"], 60).await;
+    assert_eq!(j["state"], "succeeded", "{j}");
+    let laz = result_bytes(&s, &id, "laz").await;
+    let out = las::parse(&laz).unwrap();
+    assert_eq!(out.len(), world.len());
+    for (i, w) in world.iter().enumerate() {
+        assert_eq!(out.world(i), *w, "point {i} left its grid");
+    }
+    assert!(out.normals.is_some(), "normals travel as extra bytes");
+    // The canonical PLY keeps world coordinates as doubles.
+    let ply_bytes = result_bytes(&s, &id, "ply").await;
+    assert!(String::from_utf8_lossy(&ply_bytes[..300]).contains("property double x"));
+    let png = client()
+        .get(format!(
+            "{}/v1/jobs/{id}/preview.png?view=top&width=400&height=300",
+            s.url
+        ))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(png.status(), 200);
+    assert_eq!(png.headers()["content-type"], "image/png");
+    let bytes = png.bytes().await.unwrap();
+    assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
+    assert_eq!(&bytes[16..24], &[0, 0, 1, 144, 0, 0, 1, 44], "400x300");
+    // A colouring the result cannot show is a 400 that says what is missing.
+    let bad = client()
+        .get(format!(
+            "{}/v1/jobs/{id}/preview.png?color=sharpness",
+            s.url
+        ))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(bad.status(), 400);
+    let p: Value = bad.json().await.unwrap();
+    assert_eq!(p["code"], "missing-attribute", "{p}");
+}

@@ -4,6 +4,7 @@ use std::path::PathBuf;
 
 use super::{CliError, InputArgs};
 use crate::core::mesh::MeshIndex;
+use crate::core::progress::Progress;
 use crate::core::sampling;
 use crate::data::eval;
 use crate::io;
@@ -27,7 +28,8 @@ pub struct Args {
 }
 
 /// Prints the metrics of the points (or of a mesh's vertices and samples).
-pub fn run(a: Args) -> Result<(), CliError> {
+pub fn run(a: Args, progress: &Progress) -> Result<(), CliError> {
+    progress.report("evaluating", 0.0);
     let m = io::read_mesh(&a.reference)?;
     let idx = MeshIndex::new(m).map_err(|source| CliError::Mesh {
         path: a.reference.clone(),
@@ -40,8 +42,11 @@ pub fn run(a: Args) -> Result<(), CliError> {
         eval::evaluate_samples(&pm.vertices, &samples, &idx, a.seed)
     } else {
         let c = a.read.read(&a.points)?;
-        eval::evaluate(&c.positions, &idx, a.seed)
+        // The mesh is in world coordinates; so are georeferenced clouds' points here.
+        let world: Vec<_> = (0..c.len()).map(|i| c.world(i).as_vec3()).collect();
+        eval::evaluate(&world, &idx, a.seed)
     };
+    progress.report("evaluating", 1.0);
     if a.json {
         println!("{}", serde_json::to_string(&report).unwrap_or_default());
     } else {

@@ -14,6 +14,7 @@ mod openapi;
 mod probe;
 pub mod progress;
 mod project;
+mod render;
 mod sample;
 mod segment;
 #[cfg(feature = "service")]
@@ -81,6 +82,9 @@ pub struct Cli {
     /// Worker threads (default: all cores). Results do not depend on it.
     #[arg(long, global = true)]
     pub threads: Option<usize>,
+    /// No progress bars (they are drawn on stderr only when it is a terminal).
+    #[arg(long, short, global = true)]
+    pub quiet: bool,
     /// The command.
     #[command(subcommand)]
     pub command: Command,
@@ -125,6 +129,8 @@ pub enum Command {
     Probe(probe::Args),
     /// D2M, Hausdorff and Chamfer distance against a reference mesh (§6.2).
     Eval(eval::Args),
+    /// Draw the cloud as a PNG, coloured by sharpness, patch, edge, normal, height or D2M.
+    Render(render::Args),
 }
 
 /// Runs a parsed command line.
@@ -138,10 +144,14 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
             .num_threads(t)
             .build_global();
     }
-    let progress = progress::terminal();
+    let progress = if cli.quiet {
+        crate::core::progress::Progress::hidden()
+    } else {
+        progress::terminal()
+    };
     match cli.command {
-        Command::Info(a) => info::run(a),
-        Command::Convert(a) => convert::run(a),
+        Command::Info(a) => info::run(a, &progress),
+        Command::Convert(a) => convert::run(a, &progress),
         Command::Normals(a) => normals::run(a, &progress),
         Command::Sample(a) => sample::run_sample(a),
         Command::Synth(a) => sample::run_synth(a),
@@ -158,6 +168,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Command::Openapi(a) => openapi::run(a),
         Command::Shapes(a) => shapes::run(a),
         Command::Probe(a) => probe::run(a),
-        Command::Eval(a) => eval::run(a),
+        Command::Eval(a) => eval::run(a, &progress),
+        Command::Render(a) => render::run(a, &progress),
     }
 }

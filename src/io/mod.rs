@@ -13,6 +13,7 @@ pub mod obj;
 pub mod off;
 pub mod ply;
 pub mod stl;
+pub mod stream;
 pub mod xyz;
 
 use std::path::{Path, PathBuf};
@@ -154,7 +155,7 @@ pub fn format_of(path: &Path) -> Option<Format> {
 }
 
 const CLOUD_FORMATS: &str = ".ply, .bin, .xyz, .las, .laz or .e57 (read only)";
-const CLOUD_OUTPUTS: &str = ".ply, .bin, .xyz, .las or .laz";
+pub(crate) const CLOUD_OUTPUTS: &str = ".ply, .bin, .xyz, .las or .laz";
 const MESH_FORMATS: &str = ".obj, .off, .stl or .ply with faces";
 
 fn read_bytes(path: &Path) -> Result<Vec<u8>, IoError> {

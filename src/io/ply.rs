@@ -10,7 +10,7 @@ use ply_rs_bw::ply::{
     ScalarType,
 };
 
-use crate::core::cloud::{AttrData, Georef, PointCloud};
+use crate::core::cloud::{AttrData, Georef, PointCloud, Quantum};
 
 /// What a PLY file holds: the vertex cloud and, for meshes, triangles (polygons fanned).
 #[derive(Debug, Clone, Default)]
@@ -416,6 +416,9 @@ pub fn parse(bytes: &[u8]) -> Result<PlyData, String> {
     if !have_vertex {
         return Err("the file has no vertex element".into());
     }
+    if let Some(g) = &mut out.cloud.georef {
+        g.quantum = quantum_of(&header.comments);
+    }
     Ok(out)
 }
 
@@ -487,30 +490,67 @@ pub fn write_header(out: &mut Vec<u8>, ascii: bool, comment: &str, elements: &[E
 
 /// Serialises `cloud` as PLY: binary little-endian, or ASCII when `ascii`.
 pub fn to_bytes(cloud: &PointCloud, ascii: bool) -> Vec<u8> {
-    let cols = columns(cloud);
+    let mut out = header(cloud, cloud.len(), ascii);
+    out.extend_from_slice(&rows(cloud, ascii));
+    out
+}
+
+/// The PLY header for `count` vertices with `template`'s columns.
+pub fn header(template: &PointCloud, count: usize, ascii: bool) -> Vec<u8> {
     // Georeferenced clouds keep their world coordinates: x y z as double.
-    let pos_ty = if cloud.georef.is_some() {
+    let pos_ty = if template.georef.is_some() {
         ScalarType::Double
     } else {
         ScalarType::Float
     };
     let mut names: Vec<(&str, ScalarType)> =
         vec![("x", pos_ty.clone()), ("y", pos_ty.clone()), ("z", pos_ty)];
-    if cloud.normals.is_some() {
+    if template.normals.is_some() {
         names.extend([
             ("nx", ScalarType::Float),
             ("ny", ScalarType::Float),
             ("nz", ScalarType::Float),
         ]);
     }
+    let cols = columns(template);
     names.extend(cols.iter().map(|c| (c.name, c.ty.into())));
-    let mut out = Vec::with_capacity(256 + cloud.len() * names.len() * 4);
-    write_header(
-        &mut out,
-        ascii,
-        "written by crease",
-        &[("vertex", cloud.len(), &names)],
-    );
+    let mut comment = String::from("written by crease");
+    if let Some(q) = template.georef.and_then(|g| g.quantum) {
+        // Keeps a LAS source's grid, so LAS written from this file lands back on it.
+        let (s, o) = (q.scale, q.offset);
+        comment += &format!(
+            "\ncomment {QUANTUM} {:e} {:e} {:e} {:e} {:e} {:e}",
+            s.x, s.y, s.z, o.x, o.y, o.z
+        );
+    }
+    let mut out = Vec::with_capacity(256);
+    write_header(&mut out, ascii, &comment, &[("vertex", count, &names)]);
+    out
+}
+
+/// The header comment that records a georeferenced cloud's coordinate grid.
+const QUANTUM: &str = "crease-grid";
+
+/// The grid a `comment crease-grid sx sy sz ox oy oz` line records.
+fn quantum_of(comments: &[String]) -> Option<Quantum> {
+    let c = comments.iter().find_map(|c| c.strip_prefix(QUANTUM))?;
+    let v: Vec<f64> = c
+        .split_whitespace()
+        .map(|t| t.parse::<f64>())
+        .collect::<Result<_, _>>()
+        .ok()?;
+    let ok = v.len() == 6 && v.iter().all(|x| x.is_finite()) && v[..3].iter().all(|x| *x > 0.0);
+    ok.then(|| Quantum {
+        scale: DVec3::new(v[0], v[1], v[2]),
+        offset: DVec3::new(v[3], v[4], v[5]),
+    })
+}
+
+/// The vertex rows of `cloud`, in the layout [`header`] declares for it.
+pub fn rows(cloud: &PointCloud, ascii: bool) -> Vec<u8> {
+    let cols = columns(cloud);
+    let per = 3 + 3 * cloud.normals.is_some() as usize + cols.len();
+    let mut out = Vec::with_capacity(cloud.len() * per * 4);
     for i in 0..cloud.len() {
         let p = cloud.positions[i].to_array();
         let w = cloud.georef.map(|g| g.world(cloud.positions[i]).to_array());

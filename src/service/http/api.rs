@@ -23,6 +23,8 @@ use super::auth;
 use super::error::{ApiError, Problem};
 use crate::io::{self, BinLayout};
 use crate::pipeline::{RanWith, Stage};
+use crate::render::picture::auto_coloring;
+use crate::render::{self, Coloring, RenderError, RenderOptions, View};
 use crate::service::jobs::blob::{BlobKey, BlobKind};
 use crate::service::jobs::events::{Event, JobEvent};
 use crate::service::jobs::intake::{self, Upload};
@@ -165,6 +167,12 @@ pub enum UploadFormat {
     Bin,
     /// Whitespace-separated text.
     Xyz,
+    /// ASPRS LAS.
+    Las,
+    /// LAS compressed with LASzip.
+    Laz,
+    /// ASTM E57 (all scans, poses applied).
+    E57,
 }
 
 impl UploadFormat {
@@ -174,6 +182,9 @@ impl UploadFormat {
             UploadFormat::Ply => io::Format::Ply,
             UploadFormat::Bin => io::Format::Bin,
             UploadFormat::Xyz => io::Format::Xyz,
+            UploadFormat::Las => io::Format::Las,
+            UploadFormat::Laz => io::Format::Laz,
+            UploadFormat::E57 => io::Format::E57,
         }
     }
 }
@@ -269,8 +280,18 @@ fn detect_format(
     if head.starts_with(b"ply") {
         return UploadFormat::Ply;
     }
+    // LAS and LAZ share the signature; one decoder reads both.
+    if head.starts_with(b"LASF") {
+        return UploadFormat::Las;
+    }
+    if head.starts_with(b"ASTM-E57") {
+        return UploadFormat::E57;
+    }
     match content_type.unwrap_or("") {
         t if t.starts_with("application/ply") => UploadFormat::Ply,
+        t if t.starts_with("application/vnd.las") => UploadFormat::Las,
+        t if t.starts_with("application/vnd.laszip") => UploadFormat::Laz,
+        t if t.starts_with("application/e57") || t.starts_with("model/e57") => UploadFormat::E57,
         t if t.starts_with("text/") => UploadFormat::Xyz,
         _ => UploadFormat::Bin,
     }
@@ -464,6 +485,10 @@ pub enum ResultFormat {
     Bin,
     /// Text.
     Xyz,
+    /// LAS 1.4: world coordinates on the input's grid, crease columns as extra bytes.
+    Las,
+    /// LAZ (compressed LAS).
+    Laz,
     /// OBJ polylines (edge-graph results only).
     Obj,
 }
@@ -472,7 +497,7 @@ pub enum ResultFormat {
 #[derive(Debug, Deserialize, IntoParams)]
 #[into_params(parameter_in = Query)]
 pub struct ResultQuery {
-    /// ply (default), ply-ascii, bin or xyz; ply or obj for an edge graph.
+    /// ply (default), ply-ascii, bin, xyz, las or laz; ply or obj for an edge graph.
     format: Option<ResultFormat>,
 }
 
@@ -496,23 +521,22 @@ async fn get_result(
     let uuid = uuid::Uuid::parse_str(&job.id).map_err(|e| ApiError::Internal(e.to_string()))?;
     let fmt = q.format.unwrap_or_default();
     let graph = matches!(job.spec.pipeline.last(), Some(Stage::Edges { .. }));
-    let kind = match (graph, fmt) {
-        (true, ResultFormat::Obj) => BlobKind::GraphObj,
-        (true, ResultFormat::Ply) => BlobKind::Result,
-        (true, _) => {
-            return Err(ApiError::bad(
+    let kind =
+        match (graph, fmt) {
+            (true, ResultFormat::Obj) => BlobKind::GraphObj,
+            (true, ResultFormat::Ply) => BlobKind::Result,
+            (true, _) => {
+                return Err(ApiError::bad(
+                    "unsupported-format",
+                    "an edge-graph result downloads as ?format=ply or ?format=obj",
+                ))
+            }
+            (false, ResultFormat::Obj) => return Err(ApiError::bad(
                 "unsupported-format",
-                "an edge-graph result downloads as ?format=ply or ?format=obj",
-            ))
-        }
-        (false, ResultFormat::Obj) => {
-            return Err(ApiError::bad(
-                "unsupported-format",
-                "?format=obj is for edge-graph results; use ply, ply-ascii, bin or xyz",
-            ))
-        }
-        (false, _) => BlobKind::Result,
-    };
+                "?format=obj is for edge-graph results; use ply, ply-ascii, bin, xyz, las or laz",
+            )),
+            (false, _) => BlobKind::Result,
+        };
     let bytes = app
         .blobs
         .get(&BlobKey::new(kind, uuid))
@@ -535,6 +559,10 @@ async fn get_result(
                     ResultFormat::Bin => {
                         (io::Format::Bin, BinLayout::Xyz, "application/octet-stream")
                     }
+                    ResultFormat::Las => (io::Format::Las, BinLayout::Xyz, "application/vnd.las"),
+                    ResultFormat::Laz => {
+                        (io::Format::Laz, BinLayout::Xyz, "application/vnd.laszip")
+                    }
                     _ => (io::Format::Xyz, BinLayout::Xyz, "text/plain"),
                 };
                 let opts = io::WriteOptions {
@@ -550,6 +578,73 @@ async fn get_result(
         }
     };
     Ok(([(header::CONTENT_TYPE, ctype)], body).into_response())
+}
+
+/// Query of GET /v1/jobs/{id}/preview.png.
+#[derive(Debug, Deserialize, IntoParams)]
+#[into_params(parameter_in = Query)]
+pub struct PreviewQuery {
+    /// What colours the points; by default sharpness, else patch, else edge, else normal.
+    color: Option<Coloring>,
+    /// Where the camera looks from (z up); iso by default.
+    view: Option<View>,
+    /// Width in pixels (320–8192, default 1024).
+    width: Option<u32>,
+    /// Height in pixels (160–8192, default 768).
+    height: Option<u32>,
+}
+
+/// A picture of a succeeded job's result.
+#[utoipa::path(get, path = "/v1/jobs/{id}/preview.png", params(("id" = String, Path, description = "Job id"), PreviewQuery),
+    responses((status = 200, description = "The result drawn as PNG", content_type = "image/png"),
+        (status = 400, description = "Colouring the result cannot show, or a bad size", body = Problem, content_type = "application/problem+json"),
+        (status = 404, body = Problem, content_type = "application/problem+json"),
+        (status = 409, description = "Not succeeded (yet)", body = Problem, content_type = "application/problem+json")), tag = "jobs")]
+async fn get_preview(
+    State(app): State<Arc<App>>,
+    Path(id): Path<String>,
+    Query(q): Query<PreviewQuery>,
+) -> Result<Response, ApiError> {
+    let job = find(&app, &id).await?;
+    if job.state != JobState::Succeeded {
+        return Err(ApiError::Conflict(format!(
+            "job {} is {}; its preview exists once it has succeeded",
+            job.id,
+            job.state.as_str()
+        )));
+    }
+    let uuid = uuid::Uuid::parse_str(&job.id).map_err(|e| ApiError::Internal(e.to_string()))?;
+    let bytes = app
+        .blobs
+        .get(&BlobKey::new(BlobKind::Result, uuid))
+        .await
+        .map_err(|e| ApiError::Internal(e.to_string()))?;
+    let png = tokio::task::spawn_blocking(move || -> Result<Vec<u8>, ApiError> {
+        // An edge graph's PLY holds its vertices as the vertex element.
+        let cloud = io::decode_cloud(io::Format::Ply, &bytes, BinLayout::Xyz)
+            .map_err(ApiError::Internal)?;
+        let d = RenderOptions::default();
+        let opts = RenderOptions {
+            color: q.color.unwrap_or_else(|| auto_coloring(&cloud)),
+            view: q.view.unwrap_or(d.view),
+            width: q.width.unwrap_or(d.width),
+            height: q.height.unwrap_or(d.height),
+        };
+        render::render(&cloud, &opts, None).map_err(|e| match e {
+            RenderError::Encode(m) => ApiError::Internal(m),
+            e => ApiError::bad(e.code(), e.to_string()),
+        })
+    })
+    .await
+    .map_err(|e| ApiError::Internal(e.to_string()))??;
+    Ok((
+        [
+            (header::CONTENT_TYPE, "image/png"),
+            (header::CACHE_CONTROL, "private, max-age=3600"),
+        ],
+        png,
+    )
+        .into_response())
 }
 
 fn sse(e: &Event) -> SseEvent {
@@ -734,6 +829,7 @@ fn routers() -> Routers {
         .routes(routes!(submit_job, list_jobs))
         .routes(routes!(get_job, delete_job))
         .routes(routes!(get_result))
+        .routes(routes!(get_preview))
         .routes(routes!(list_models))
         .routes(routes!(healthz))
         .routes(routes!(readyz))

@@ -64,7 +64,7 @@ pub async fn accept(app: &App, up: Upload) -> Result<JobRecord, IntakeError> {
     let points = tokio::task::spawn_blocking(move || -> Result<usize, IntakeError> {
         let staging = |e: std::io::Error| IntakeError::Internal(format!("staging: {e}"));
         let data = std::fs::read(&src).map_err(staging)?;
-        let fmt = sniff(&data[..data.len().min(3)]);
+        let fmt = sniff(&data[..data.len().min(8)]);
         let mut cloud = io::decode_cloud(fmt, &data, layout)
             .map_err(|e| IntakeError::InvalidCloud(format!("{fmt:?} upload: {e}")))?;
         cloud
