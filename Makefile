@@ -51,6 +51,9 @@ $(VENV)/.tools: Makefile
 deploy-check: $(VENV)/.tools
 	$(VENV)/bin/hadolint docker/Dockerfile
 	$(VENV)/bin/kubernetes-validate -k 1.30.0 --strict k8s/*.yaml
+	@command -v promtool >/dev/null || { echo "promtool not found: apt-get install prometheus (Debian) to check k8s/monitoring/rules.yaml"; exit 1; }
+	promtool check rules k8s/monitoring/rules.yaml
+	python3 -m json.tool k8s/monitoring/grafana-dashboard.json > /dev/null
 
 # 50 status pollers + 100 SSE subscribers against a local server with 2 busy workers.
 loadcheck: build

@@ -1232,3 +1232,72 @@ async fn las_uploads_come_back_as_laz_on_their_grid_and_as_a_preview() {
     let p: Value = bad.json().await.unwrap();
     assert_eq!(p["code"], "missing-attribute", "{p}");
 }
+
+/// Every `crease_…` metric name in `text`, histogram suffixes removed.
+fn metric_names(text: &str) -> std::collections::BTreeSet<String> {
+    let mut out = std::collections::BTreeSet::new();
+    let mut rest = text;
+    while let Some(at) = rest.find("crease_") {
+        let tail = &rest[at..];
+        let end = tail
+            .find(|c: char| !(c.is_ascii_alphanumeric() || c == '_'))
+            .unwrap_or(tail.len());
+        let name = &tail[..end];
+        let base = ["_bucket", "_sum", "_count"]
+            .iter()
+            .find_map(|s| name.strip_suffix(s))
+            .unwrap_or(name);
+        out.insert(base.to_string());
+        rest = &tail[end..];
+    }
+    out
+}
+
+#[tokio::test]
+async fn every_metric_the_dashboard_and_rules_query_is_exposed() {
+    let (_d, dir) = tmp();
+    let s = Server::start(&dir.join("data"), &["--workers", "1"], &[]);
+    // One finished job, so that every labelled family has a sample.
+    let id = submit_ok(&s, "pipeline=normals", cloud(500)).await;
+    let j = wait_state(&s, &id, &["succeeded", "failed"], 60).await;
+    assert_eq!(j["state"], "succeeded", "{j}");
+    let text = client()
+        .get(format!("{}/metrics", s.url))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    let exposed: std::collections::BTreeSet<String> = text
+        .lines()
+        .filter_map(|l| l.strip_prefix("# TYPE "))
+        .filter_map(|l| l.split_whitespace().next())
+        .map(String::from)
+        .collect();
+    for name in crease::service::jobs::metrics::ALL {
+        assert!(exposed.contains(name), "{name} is not on /metrics");
+    }
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("k8s/monitoring");
+    for file in ["rules.yaml", "grafana-dashboard.json"] {
+        let queried = metric_names(&std::fs::read_to_string(root.join(file)).unwrap());
+        assert!(queried.len() >= 6, "{file} queries {queried:?}");
+        let missing: Vec<_> = queried.difference(&exposed).collect();
+        assert!(
+            missing.is_empty(),
+            "{file} queries metrics /metrics lacks: {missing:?}"
+        );
+    }
+    // The dashboard covers what an operator watches.
+    let dash = std::fs::read_to_string(root.join("grafana-dashboard.json")).unwrap();
+    for needle in [
+        "crease_queue_depth",
+        "crease_workers_busy",
+        "crease_jobs_finished_total",
+        "histogram_quantile",
+        "crease_points_processed_total",
+        "status=~\\\"4..|5..\\\"",
+    ] {
+        assert!(dash.contains(needle), "dashboard lacks {needle}");
+    }
+}

@@ -88,7 +88,7 @@ pub async fn serve(config: Config) -> Result<(), ServeError> {
         store,
         blobs,
         hub: events::Hub::default(),
-        metrics: metrics::Metrics::new()?,
+        metrics: metrics::Metrics::new(config.queue_capacity, config.workers)?,
         wake: Notify::new(),
         running: Mutex::new(HashMap::new()),
         config: config.clone(),

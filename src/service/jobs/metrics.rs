@@ -22,6 +22,25 @@ pub const POINTS_PROCESSED: &str = "crease_points_processed_total";
 pub const HTTP_REQUESTS: &str = "crease_http_requests_total";
 /// HTTP request latency, by route.
 pub const HTTP_DURATION: &str = "crease_http_request_duration_seconds";
+/// Jobs the queue holds at most (--queue-capacity), for saturation ratios.
+pub const QUEUE_CAPACITY: &str = "crease_queue_capacity";
+/// Worker threads configured (--workers).
+pub const WORKERS: &str = "crease_workers";
+
+/// Every metric name `/metrics` exposes (histograms add `_bucket`, `_sum` and `_count`).
+pub const ALL: [&str; 11] = [
+    JOBS_SUBMITTED,
+    JOBS_FINISHED,
+    JOB_DURATION,
+    STAGE_DURATION,
+    QUEUE_DEPTH,
+    WORKERS_BUSY,
+    POINTS_PROCESSED,
+    HTTP_REQUESTS,
+    HTTP_DURATION,
+    QUEUE_CAPACITY,
+    WORKERS,
+];
 
 /// The service's metric handles and their registry.
 #[derive(Clone)]
@@ -46,11 +65,15 @@ pub struct Metrics {
     pub http_requests: IntCounterVec,
     /// See [`HTTP_DURATION`].
     pub http_duration: HistogramVec,
+    /// See [`QUEUE_CAPACITY`].
+    pub queue_capacity: IntGauge,
+    /// See [`WORKERS`].
+    pub workers: IntGauge,
 }
 
 impl Metrics {
-    /// Creates and registers every metric.
-    pub fn new() -> Result<Self, prometheus::Error> {
+    /// Creates and registers every metric; `queue_capacity` and `workers` are the limits.
+    pub fn new(queue_capacity: usize, workers: usize) -> Result<Self, prometheus::Error> {
         let registry = Registry::new();
         let secs = vec![
             0.01, 0.05, 0.1, 0.5, 1.0, 5.0, 10.0, 30.0, 60.0, 300.0, 900.0,
@@ -82,6 +105,8 @@ impl Metrics {
                 ]),
                 &["route"],
             )?,
+            queue_capacity: IntGauge::new(QUEUE_CAPACITY, "Queue capacity")?,
+            workers: IntGauge::new(WORKERS, "Workers configured")?,
             registry,
         };
         m.registry.register(Box::new(m.jobs_submitted.clone()))?;
@@ -93,6 +118,10 @@ impl Metrics {
         m.registry.register(Box::new(m.points_processed.clone()))?;
         m.registry.register(Box::new(m.http_requests.clone()))?;
         m.registry.register(Box::new(m.http_duration.clone()))?;
+        m.registry.register(Box::new(m.queue_capacity.clone()))?;
+        m.registry.register(Box::new(m.workers.clone()))?;
+        m.queue_capacity.set(queue_capacity as i64);
+        m.workers.set(workers as i64);
         Ok(m)
     }
 
