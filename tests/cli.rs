@@ -666,3 +666,36 @@ fn render_draws_deterministic_pictures_and_names_what_is_missing() {
     );
     assert_bad_input(&["render", &cloud, "-o", &f.p("x.jpg")], ".png");
 }
+
+#[test]
+fn progress_bars_draw_on_a_terminal_only_and_quiet_silences_them() {
+    let f = Fixture::new();
+    let src = f.p("tile.laz");
+    write_lidar(Path::new(&src), 1_100_000);
+    let out = f.p("tile.ply");
+    // Not a terminal: nothing on stderr.
+    let o = crease(&["convert", &src, &out]);
+    assert!(o.status.success());
+    assert!(
+        o.stderr.is_empty(),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    // A pseudo-terminal through util-linux `script`, where it exists.
+    if Command::new("script").arg("--version").output().is_err() {
+        eprintln!("no `script` here; the terminal half of this test is skipped");
+        return;
+    }
+    let bin = env!("CARGO_BIN_EXE_crease");
+    let tty = |extra: &str| {
+        let cmd = format!("{bin} {extra} convert {src} {out}");
+        let o = Command::new("script")
+            .args(["-qfec", &cmd, "/dev/null"])
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{cmd}");
+        String::from_utf8_lossy(&o.stdout).into_owned()
+    };
+    assert!(tty("").contains("converting"), "a bar on a terminal");
+    assert!(!tty("--quiet").contains("converting"), "--quiet draws none");
+}

@@ -4,6 +4,7 @@ use std::path::PathBuf;
 
 use super::args::{check_counts, write_sampled};
 use super::{CliError, SampleArgs};
+use crate::core::progress::Progress;
 use crate::core::sampling;
 use crate::core::spatial::{delta, KdTree};
 use crate::data::synth;
@@ -28,8 +29,9 @@ pub struct SampleCmd {
 }
 
 /// Samples the mesh, adds noise in δ of the clean samples, writes the cloud.
-pub fn run_sample(a: SampleCmd) -> Result<(), CliError> {
+pub fn run_sample(a: SampleCmd, progress: &Progress) -> Result<(), CliError> {
     check_counts(a.points, a.sample.noise)?;
+    progress.report("sampling", 0.0);
     let m = io::read_mesh(&a.mesh)?;
     let mut cloud = sampling::sample_mesh(&m, a.points, a.sample.seed, a.sample.method);
     let d = if a.sharpness_gt {
@@ -38,7 +40,10 @@ pub fn run_sample(a: SampleCmd) -> Result<(), CliError> {
     } else {
         delta(&cloud.positions, &KdTree::new(&cloud.positions))
     };
-    write_sampled(cloud, d, &a.sample, &a.output)
+    progress.report("sampling", 0.7);
+    write_sampled(cloud, d, &a.sample, &a.output)?;
+    progress.report("sampling", 1.0);
+    Ok(())
 }
 
 /// Arguments of `crease synth`.
@@ -58,10 +63,14 @@ pub struct SynthCmd {
 }
 
 /// Samples the analytic shape with `sharpness_gt`, adds noise, writes the cloud.
-pub fn run_synth(a: SynthCmd) -> Result<(), CliError> {
+pub fn run_synth(a: SynthCmd, progress: &Progress) -> Result<(), CliError> {
     check_counts(a.points, a.sample.noise)?;
+    progress.report("sampling", 0.0);
     let (mut cloud, features) =
         synth::sample_shape_with(a.shape, a.points, a.sample.seed, a.sample.method);
     let d = synth::attach_ground_truth(&mut cloud, &features, false);
-    write_sampled(cloud, d, &a.sample, &a.output)
+    progress.report("sampling", 0.7);
+    write_sampled(cloud, d, &a.sample, &a.output)?;
+    progress.report("sampling", 1.0);
+    Ok(())
 }
