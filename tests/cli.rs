@@ -5,6 +5,8 @@ use std::process::{Command, Output};
 
 use crease::core::shapes;
 
+mod common;
+
 fn crease(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_crease"))
         .args(args)
@@ -230,7 +232,8 @@ fn malformed_inputs_give_one_line_errors_and_exit_2() {
     assert_bad_input(&["info", &f.p("nan.xyz")], "non-finite");
     assert!(ok(&["info", &f.p("nan.xyz"), "--drop-non-finite", "--json"]).contains("\"points\":1"));
     assert_bad_input(&["info", &f.p("missing.ply")], "missing.ply");
-    assert_bad_input(&["info", &f.p("x.las")], "unsupported extension");
+    assert_bad_input(&["info", &f.p("x.las3")], "unsupported extension");
+    assert_bad_input(&["info", &f.p("gone.laz")], "gone.laz");
     std::fs::write(
         f.p("short.stl"),
         b"\x00"
@@ -486,44 +489,6 @@ fn smooth_segment_and_edges_run_on_a_noisy_cube() {
     );
 }
 
-/// Writes `n` points of a lidar-like tile (UTM coordinates, 1 mm grid, RGB) as LAS/LAZ.
-fn write_lidar(path: &Path, n: u64) {
-    use las::point::{Classification, Format};
-    use las::{Builder, Color, Point, Transform, Writer};
-    let mut b = Builder::from((1, 4));
-    b.point_format = Format::new(7).unwrap();
-    b.transforms.x = Transform {
-        scale: 0.001,
-        offset: 512_000.0,
-    };
-    b.transforms.y = Transform {
-        scale: 0.001,
-        offset: 5_400_000.0,
-    };
-    b.transforms.z = Transform {
-        scale: 0.001,
-        offset: 0.0,
-    };
-    let mut w = Writer::from_path(path, b.into_header().unwrap()).unwrap();
-    for i in 0..n {
-        let (u, v) = ((i % 2000) as f64 * 0.5, (i / 2000) as f64 * 0.5);
-        w.write_point(Point {
-            x: 512_000.0 + u + 0.0004 * (i % 7) as f64,
-            y: 5_400_000.0 + v,
-            z: 300.0 + (u / 40.0).sin() * 3.0,
-            intensity: (i % 60_000) as u16,
-            return_number: 1,
-            number_of_returns: 1,
-            classification: Classification::Ground,
-            gps_time: Some(i as f64),
-            color: Some(Color::new(1000, 2000, 3000)),
-            ..Default::default()
-        })
-        .unwrap();
-    }
-    w.close().unwrap();
-}
-
 /// Runs crease and returns its peak resident memory in MiB (VmHWM, polled from /proc).
 fn peak_rss_mib(args: &[&str]) -> f64 {
     let mut child = Command::new(env!("CARGO_BIN_EXE_crease"))
@@ -553,8 +518,8 @@ fn peak_rss_mib(args: &[&str]) -> f64 {
 fn laz_streams_through_info_and_convert_in_bounded_memory() {
     let f = Fixture::new();
     let (small, big) = (f.p("small.laz"), f.p("big.laz"));
-    write_lidar(Path::new(&small), 200_000);
-    write_lidar(Path::new(&big), 6_000_000);
+    common::write_lidar(Path::new(&small), 200_000);
+    common::write_lidar(Path::new(&big), 6_000_000);
     let info = json(&ok(&["info", &big, "--json"]));
     assert_eq!(info["points"], 6_000_000);
     assert_eq!(info["header"]["kind"], "las");
@@ -600,7 +565,7 @@ fn laz_streams_through_info_and_convert_in_bounded_memory() {
 fn smoothing_a_las_scan_keeps_its_world_coordinates() {
     let f = Fixture::new();
     let las_in = f.p("tile.las");
-    write_lidar(Path::new(&las_in), 20_000);
+    common::write_lidar(Path::new(&las_in), 20_000);
     let out = f.p("smoothed.laz");
     ok(&["project", &las_in, "-o", &out, "--radius", "3"]);
     let a = json(&ok(&["info", &las_in, "--json"]));
@@ -671,7 +636,7 @@ fn render_draws_deterministic_pictures_and_names_what_is_missing() {
 fn progress_bars_draw_on_a_terminal_only_and_quiet_silences_them() {
     let f = Fixture::new();
     let src = f.p("tile.laz");
-    write_lidar(Path::new(&src), 1_100_000);
+    common::write_lidar(Path::new(&src), 1_100_000);
     let out = f.p("tile.ply");
     // Not a terminal: nothing on stderr.
     let o = crease(&["convert", &src, &out]);
@@ -698,4 +663,47 @@ fn progress_bars_draw_on_a_terminal_only_and_quiet_silences_them() {
     };
     assert!(tty("").contains("converting"), "a bar on a terminal");
     assert!(!tty("--quiet").contains("converting"), "--quiet draws none");
+}
+
+#[test]
+fn e57_scans_report_their_header_and_convert_in_world_coordinates() {
+    let f = Fixture::new();
+    let src = f.p("scan.e57");
+    std::fs::write(&src, common::two_scan_e57()).unwrap();
+    let info = json(&ok(&["info", &src, "--json"]));
+    assert_eq!(info["points"], 100);
+    assert_eq!(info["header"]["kind"], "e57");
+    let scans = info["header"]["scans"].as_array().unwrap();
+    assert_eq!(scans.len(), 2);
+    assert_eq!(scans[1]["has_pose"], true);
+    assert_eq!(scans[0]["normals"], true);
+    // The posed scan sits 1000 m away: the bbox spans both, in world units.
+    assert!(info["bbox"]["max"][0].as_f64().unwrap() > 999.0, "{info}");
+    let text = ok(&["info", &src]);
+    assert!(text.contains("e57:        2 scans"), "{text}");
+    let las_out = f.p("scan.laz");
+    ok(&["convert", &src, &las_out]);
+    let back = json(&ok(&["info", &las_out, "--json"]));
+    assert_eq!(back["points"], 100);
+    // LAS from E57 lands on a 10 µm grid about the first point.
+    for corner in ["min", "max"] {
+        for k in 0..3 {
+            let (a, b) = (
+                info["bbox"][corner][k].as_f64().unwrap(),
+                back["bbox"][corner][k].as_f64().unwrap(),
+            );
+            assert!((a - b).abs() <= 1e-5, "{corner}[{k}]: {a} vs {b}");
+        }
+    }
+    // Truncated: one line naming the file.
+    let bytes = common::two_scan_e57();
+    let cut = f.p("cut.e57");
+    std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
+    assert_bad_input(&["info", &cut], "cut.e57");
+    assert_bad_input(&["convert", &cut, &f.p("x.ply")], "cut.e57");
+    let las_cut = f.p("cut.laz");
+    let full = std::fs::read(&las_out).unwrap();
+    std::fs::write(&las_cut, &full[..full.len() * 2 / 3]).unwrap();
+    assert_bad_input(&["info", &las_cut], "cut.laz");
+    assert_bad_input(&["convert", &src, &f.p("x.e57")], "unsupported extension");
 }

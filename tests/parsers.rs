@@ -6,80 +6,7 @@ use crease::io::{bin, e57, las, obj, off, ply, stl, xyz, BinLayout};
 use glam::{DVec3, Vec3};
 use proptest::prelude::*;
 
-/// A two-scan E57 file: scan 0 at the origin, scan 1 posed (turned 90° about z, moved to
-/// (1000, 2000, 30)); both with intensity and `nor:` normals (+x in each scan's frame).
-fn two_scan_e57() -> Vec<u8> {
-    use ::e57::{
-        E57Writer, Extension, Quaternion, Record, RecordDataType, RecordName, RecordValue,
-        Transform, Translation,
-    };
-    let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("scan.e57");
-    let mut w = E57Writer::from_file(&path, "crease-test").unwrap();
-    w.register_extension(Extension::new(
-        "nor",
-        "http://www.libe57.org/E57_NOR_surface_normals.txt",
-    ))
-    .unwrap();
-    let normal = |n: &str| Record {
-        name: RecordName::Unknown {
-            namespace: "nor".into(),
-            name: n.into(),
-        },
-        data_type: RecordDataType::F32,
-    };
-    let proto = || {
-        vec![
-            Record::CARTESIAN_X_F64,
-            Record::CARTESIAN_Y_F64,
-            Record::CARTESIAN_Z_F64,
-            Record::INTENSITY_UNIT_F32,
-            normal("normalX"),
-            normal("normalY"),
-            normal("normalZ"),
-        ]
-    };
-    let h = std::f64::consts::FRAC_1_SQRT_2;
-    for (scan, pose) in [
-        (0, None),
-        (
-            1,
-            Some(Transform {
-                rotation: Quaternion {
-                    w: h,
-                    x: 0.0,
-                    y: 0.0,
-                    z: h,
-                },
-                translation: Translation {
-                    x: 1000.0,
-                    y: 2000.0,
-                    z: 30.0,
-                },
-            }),
-        ),
-    ] {
-        let mut pc = w.add_pointcloud(&format!("scan-{scan}"), proto()).unwrap();
-        pc.set_transform(pose);
-        for i in 0..50 {
-            let t = i as f64 * 0.01;
-            pc.add_point(vec![
-                RecordValue::Double(1.0 + t),
-                RecordValue::Double(t),
-                RecordValue::Double(0.5),
-                RecordValue::Single(0.5),
-                RecordValue::Single(1.0),
-                RecordValue::Single(0.0),
-                RecordValue::Single(0.0),
-            ])
-            .unwrap();
-        }
-        pc.finalize().unwrap();
-    }
-    w.finalize().unwrap();
-    drop(w);
-    std::fs::read(&path).unwrap()
-}
+mod common;
 
 /// A small LAS/LAZ file at UTM-sized coordinates.
 fn valid_las(compressed: bool) -> Vec<u8> {
@@ -106,7 +33,7 @@ fn valid_las(compressed: bool) -> Vec<u8> {
 
 #[test]
 fn e57_scans_merge_with_their_poses_applied_to_points_and_normals() {
-    let c = e57::parse(&two_scan_e57()).unwrap();
+    let c = e57::parse(&common::two_scan_e57()).unwrap();
     assert_eq!(c.len(), 100);
     // Scan 0 as written; scan 1 turned (x, y) -> (-y, x) and moved.
     assert!((c.world(0) - DVec3::new(1.0, 0.0, 0.5)).length() < 1e-5);
@@ -193,7 +120,7 @@ proptest! {
         let mut b = match kind {
             0 => valid_las(false),
             1 => valid_las(true),
-            _ => two_scan_e57(),
+            _ => common::two_scan_e57(),
         };
         let keep = cut.index(b.len() + 1);
         let _ = las::parse(&b[..keep]);

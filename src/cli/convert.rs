@@ -61,7 +61,7 @@ pub fn run(a: Args, progress: &Progress) -> Result<(), CliError> {
         }
         return Ok(done?);
     }
-    let mut sink = Sink::create(&a.output, &opts)?;
+    let mut sink = Sink::create(&a.output, &opts)?.with_grid_step(src.grid_step());
     let mut done = 0usize;
     while let Some(chunk) = src.next_chunk()? {
         sink.write(&chunk)?;

@@ -157,6 +157,12 @@ pub fn run(a: Args, progress: &Progress) -> Result<(), CliError> {
                 h.vlrs
             );
             println!("scale:      {:?}", h.scale);
+            if !h.exact {
+                println!(
+                    "precision:  the extent spans over 2^24 grid steps; points are kept to f32 \
+                     precision of the extent, not exactly on the grid"
+                );
+            }
             println!("offset:     {:?}", h.offset);
             if !h.extra_bytes.is_empty() {
                 println!("extra:      {}", h.extra_bytes.join(" "));

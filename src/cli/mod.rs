@@ -163,7 +163,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Command::Dataset(a) => dataset::run(a, &progress),
         #[cfg(feature = "service")]
         Command::Serve(a) => serve::run(a),
-        Command::Submit(a) => submit::run_command(a),
+        Command::Submit(a) => submit::run_command(a, cli.quiet),
         #[cfg(feature = "service")]
         Command::Openapi(a) => openapi::run(a),
         Command::Shapes(a) => shapes::run(a),

@@ -70,7 +70,7 @@ impl SubmitError {
 /// Arguments of `crease submit`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Input cloud (.ply, .bin, .xyz).
+    /// Input cloud (.ply, .bin, .xyz, .las, .laz, .e57).
     input: PathBuf,
     /// Service base URL.
     #[arg(long, env = "CREASE_SERVER")]
@@ -78,7 +78,7 @@ pub struct Args {
     /// Stage names separated by commas (e.g. normals,project) or a JSON job spec file.
     #[arg(long)]
     pipeline: String,
-    /// Where to write the result (.ply, .bin, .xyz).
+    /// Where to write the result (.ply, .bin, .xyz, .las, .laz).
     #[arg(short, long)]
     output: Option<PathBuf>,
     /// Bearer token.
@@ -97,7 +97,7 @@ pub struct Args {
 }
 
 /// Runs `crease submit`.
-pub fn run_command(a: Args) -> Result<(), crate::cli::CliError> {
+pub fn run_command(a: Args, quiet: bool) -> Result<(), crate::cli::CliError> {
     let opts = SubmitOptions {
         input: a.input,
         server: a.server,
@@ -107,6 +107,7 @@ pub fn run_command(a: Args) -> Result<(), crate::cli::CliError> {
         layout: a.layout,
         idempotency_key: a.idempotency_key,
         wait: a.wait,
+        quiet,
     };
     run(opts)?;
     Ok(())
@@ -131,6 +132,8 @@ pub struct SubmitOptions {
     pub idempotency_key: Option<String>,
     /// How long to wait out 429/503 answers and lost connections before giving up.
     pub wait: Duration,
+    /// No progress bar.
+    pub quiet: bool,
 }
 
 fn conn(e: impl std::fmt::Display) -> SubmitError {
@@ -237,9 +240,12 @@ async fn submit(opts: SubmitOptions) -> Result<String, SubmitError> {
             ],
         ),
         Some(Format::Xyz) => ("text/plain", vec![("format", "xyz".into())]),
+        Some(Format::Las) => ("application/vnd.las", vec![("format", "las".into())]),
+        Some(Format::Laz) => ("application/vnd.laszip", vec![("format", "laz".into())]),
+        Some(Format::E57) => ("application/e57", vec![("format", "e57".into())]),
         _ => {
             return Err(SubmitError::Input(format!(
-                "{}: unsupported extension; use .ply, .bin or .xyz",
+                "{}: unsupported extension; use .ply, .bin, .xyz, .las, .laz or .e57",
                 opts.input.display()
             )))
         }
@@ -285,7 +291,7 @@ async fn submit(opts: SubmitOptions) -> Result<String, SubmitError> {
     let id = job["id"].as_str().unwrap_or_default().to_string();
     eprintln!("job {id} accepted ({} points)", job["input"]["points"]);
 
-    let bar = std::io::stderr().is_terminal().then(|| {
+    let bar = (!opts.quiet && std::io::stderr().is_terminal()).then(|| {
         let b = ProgressBar::new(1000);
         if let Ok(s) = ProgressStyle::with_template("{msg:>24} [{bar:40}] {percent}%") {
             b.set_style(s.progress_chars("=> "));
@@ -356,9 +362,11 @@ async fn submit(opts: SubmitOptions) -> Result<String, SubmitError> {
             Some(Format::Ply) => "ply",
             Some(Format::Bin) => "bin",
             Some(Format::Xyz) => "xyz",
+            Some(Format::Las) => "las",
+            Some(Format::Laz) => "laz",
             _ => {
                 return Err(SubmitError::Input(format!(
-                    "{}: unsupported extension; use .ply, .bin or .xyz",
+                    "{}: unsupported extension; use .ply, .bin, .xyz, .las or .laz",
                     out.display()
                 )))
             }

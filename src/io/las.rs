@@ -48,6 +48,9 @@ pub struct LasInfo {
     pub vlrs: usize,
     /// The header's generating-software string.
     pub generating_software: String,
+    /// True when every point's f32 offset from the origin is exact to the grid (the
+    /// half-extent is under 2²³ grid steps on every axis).
+    pub exact: bool,
 }
 
 fn las_err(e: las::Error) -> String {
@@ -219,6 +222,15 @@ impl LasChunks {
             extra_bytes: self.fields.iter().map(|f| f.name.clone()).collect(),
             vlrs: h.all_vlrs().count(),
             generating_software: h.generating_software().to_string(),
+            exact: {
+                let half = [
+                    (b.max.x - b.min.x) / t.x.scale,
+                    (b.max.y - b.min.y) / t.y.scale,
+                    (b.max.z - b.min.z) / t.z.scale,
+                ];
+                half.iter()
+                    .all(|h| h.is_finite() && *h * 0.5 < (1u64 << 23) as f64)
+            },
         }
     }
 
@@ -408,6 +420,16 @@ impl Layout {
     /// normals and every non-standard column as extra bytes; the cloud's own grid if it came
     /// from LAS, else a power-of-ten scale fine enough for f32 positions.
     pub fn for_cloud(cloud: &PointCloud, compressed: bool) -> Result<Self, String> {
+        Self::with_grid(cloud, compressed, None)
+    }
+
+    /// As [`Layout::for_cloud`], with `grid` used when the cloud has none of its own (a
+    /// streamed source whose first chunk does not show the whole extent).
+    pub fn with_grid(
+        cloud: &PointCloud,
+        compressed: bool,
+        grid: Option<Quantum>,
+    ) -> Result<Self, String> {
         let rgb = ["red", "green", "blue"]
             .iter()
             .all(|n| cloud.attribute(n).is_some());
@@ -439,7 +461,10 @@ impl Layout {
         let mut format = Format::new(if rgb { 7 } else { 6 }).map_err(las_err)?;
         format.extra_bytes = extra_len as u16;
         format.is_compressed = compressed;
-        let quantum = pick_quantum(cloud);
+        let quantum = match (cloud.georef.and_then(|g| g.quantum), grid) {
+            (None, Some(g)) => g,
+            _ => pick_quantum(cloud),
+        };
         let mut b = Builder::from((1, 4));
         b.point_format = format;
         b.generating_software = format!("crease {}", env!("CARGO_PKG_VERSION"));
@@ -532,9 +557,11 @@ impl Layout {
 
 /// Writes LAS/LAZ records chunk by chunk to `W`.
 pub struct LasSink<W: 'static + Write + Seek + Send + Sync> {
-    writer: las::Writer<W>,
+    /// `None` once finished.
+    writer: Option<las::Writer<W>>,
     layout: Layout,
     extra: Vec<u8>,
+    written: u64,
 }
 
 impl<W: 'static + Write + Seek + Send + Sync> LasSink<W> {
@@ -542,25 +569,63 @@ impl<W: 'static + Write + Seek + Send + Sync> LasSink<W> {
     pub fn new(w: W, layout: Layout) -> Result<Self, String> {
         let writer = las::Writer::new(w, layout.header.clone()).map_err(las_err)?;
         Ok(Self {
-            writer,
+            writer: Some(writer),
             extra: Vec::with_capacity(layout.extra_len),
             layout,
+            written: 0,
         })
     }
 
     /// Appends every point of `chunk` (its columns must match the first chunk's).
     pub fn write(&mut self, chunk: &PointCloud) -> Result<(), String> {
+        let Some(writer) = self.writer.as_mut() else {
+            return Err("the LAS writer is already finished".into());
+        };
+        let q = self.layout.quantum;
         for i in 0..chunk.len() {
+            let raw = (chunk.world(i) - q.offset) / q.scale;
+            if raw.abs().max_element() >= i32::MAX as f64 {
+                return Err(format!(
+                    "point {} at {:?} lies outside the LAS coordinate grid (scale {:?}, \
+                     offset {:?}) chosen from the first points; write .ply instead, or LAS \
+                     from a whole-cloud command",
+                    self.written + i as u64,
+                    chunk.world(i).to_array(),
+                    q.scale.to_array(),
+                    q.offset.to_array()
+                ));
+            }
             let p = self.layout.point(chunk, i, &mut self.extra);
-            self.writer.write_point(p).map_err(las_err)?;
+            writer.write_point(p).map_err(las_err)?;
         }
+        self.written += chunk.len() as u64;
         Ok(())
     }
 
     /// Rewrites the header with the final counts and bounds; returns the sink.
     pub fn finish(mut self) -> Result<W, String> {
-        self.writer.close().map_err(las_err)?;
-        self.writer.into_inner().map_err(las_err)
+        let mut w = self
+            .writer
+            .take()
+            .ok_or("the LAS writer is already finished")?;
+        let closed = w.close().map_err(las_err);
+        if let Err(e) = closed {
+            // las::Writer's Drop retries the close and panics when it fails again.
+            std::mem::forget(w);
+            return Err(e);
+        }
+        w.into_inner().map_err(las_err)
+    }
+}
+
+impl<W: 'static + Write + Seek + Send + Sync> Drop for LasSink<W> {
+    fn drop(&mut self) {
+        // An abandoned sink (an error half-way) must not panic in las::Writer's Drop.
+        if let Some(mut w) = self.writer.take() {
+            if w.close().is_err() {
+                std::mem::forget(w);
+            }
+        }
     }
 }
 
@@ -687,5 +752,17 @@ mod tests {
         assert!(parse(b"LASF but not really").is_err());
         let laz = to_bytes(&utm_cloud(2000), true).unwrap();
         assert!(parse(&laz[..laz.len() / 2]).is_err());
+    }
+
+    #[test]
+    fn regression_a_point_off_the_first_chunks_grid_is_an_error_not_a_panic_in_drop() {
+        let near = PointCloud::from_positions(vec![Vec3::ZERO, Vec3::ONE]);
+        let far = PointCloud::from_positions(vec![Vec3::splat(1.0e4)]);
+        let layout = Layout::for_cloud(&near, true).unwrap();
+        let mut sink = LasSink::new(Cursor::new(Vec::new()), layout).unwrap();
+        sink.write(&near).unwrap();
+        let err = sink.write(&far).unwrap_err();
+        assert!(err.contains("outside the LAS coordinate grid"), "{err}");
+        drop(sink);
     }
 }

@@ -154,7 +154,7 @@ pub fn format_of(path: &Path) -> Option<Format> {
     })
 }
 
-const CLOUD_FORMATS: &str = ".ply, .bin, .xyz, .las, .laz or .e57 (read only)";
+pub(crate) const CLOUD_FORMATS: &str = ".ply, .bin, .xyz, .las, .laz or .e57 (read only)";
 pub(crate) const CLOUD_OUTPUTS: &str = ".ply, .bin, .xyz, .las or .laz";
 const MESH_FORMATS: &str = ".obj, .off, .stl or .ply with faces";
 

@@ -9,7 +9,9 @@ use std::path::{Path, PathBuf};
 use super::e57::{E57Chunks, E57Info};
 use super::las::{self, LasChunks, LasInfo, LasSink};
 use super::{bin, format_of, ply, xyz, Format, IoError, ReadOptions, WriteOptions};
-use crate::core::cloud::PointCloud;
+use glam::DVec3;
+
+use crate::core::cloud::{PointCloud, Quantum};
 
 /// Facts a scanner format's header gives before any point is read.
 #[derive(Debug, Clone, serde::Serialize)]
@@ -41,18 +43,27 @@ impl Source {
             path: path.to_path_buf(),
             message,
         };
-        if !path.is_file() {
-            // The same error a whole read gives for a missing file.
-            std::fs::metadata(path).map_err(|source| IoError::Read {
-                path: path.to_path_buf(),
-                source,
-            })?;
-        }
-        let inner = match format_of(path) {
-            Some(Format::Las | Format::Laz) => {
+        let fmt = format_of(path).ok_or_else(|| IoError::UnknownFormat {
+            path: path.to_path_buf(),
+            expected: super::CLOUD_FORMATS,
+        })?;
+        let exists = || {
+            std::fs::metadata(path)
+                .map(|_| ())
+                .map_err(|source| IoError::Read {
+                    path: path.to_path_buf(),
+                    source,
+                })
+        };
+        let inner = match fmt {
+            Format::Las | Format::Laz => {
+                exists()?;
                 Inner::Las(Box::new(LasChunks::open(path).map_err(malformed)?))
             }
-            Some(Format::E57) => Inner::E57(Box::new(E57Chunks::open(path).map_err(malformed)?)),
+            Format::E57 => {
+                exists()?;
+                Inner::E57(Box::new(E57Chunks::open(path).map_err(malformed)?))
+            }
             _ => Inner::Whole(Some(super::read_cloud(path, opts)?)),
         };
         Ok(Self {
@@ -78,6 +89,13 @@ impl Source {
             Inner::E57(e) => Some(e.records()),
             Inner::Whole(c) => c.as_ref().map(|c| c.len() as u64),
         }
+    }
+
+    /// The LAS grid step (world units) for outputs of a source that streams in several chunks
+    /// without a grid of its own: E57, in metres by its standard, gets 10 µm (an i32 then
+    /// reaches ±21 km from the first point).
+    pub fn grid_step(&self) -> Option<f64> {
+        matches!(self.inner, Inner::E57(_)).then_some(1e-5)
     }
 
     /// The LAS/LAZ reader, for a lossless record copy.
@@ -132,6 +150,7 @@ pub struct Sink {
     tmp: PathBuf,
     fmt: Format,
     opts: WriteOptions,
+    grid_step: Option<f64>,
     kind: Option<SinkKind>,
 }
 
@@ -162,8 +181,15 @@ impl Sink {
             tmp: tmp_beside(path, "tmp"),
             fmt,
             opts: *opts,
+            grid_step: None,
             kind: None,
         })
+    }
+
+    /// The LAS grid step to use when the chunks have no grid (see [`Source::grid_step`]).
+    pub fn with_grid_step(mut self, step: Option<f64>) -> Self {
+        self.grid_step = step;
+        self
     }
 
     fn write_err(&self, source: std::io::Error) -> IoError {
@@ -184,7 +210,11 @@ impl Sink {
         let file = |p: &Path| File::create(p).map_err(|e| self.write_err(e));
         Ok(match self.fmt {
             Format::Las | Format::Laz => {
-                let layout = las::Layout::for_cloud(chunk, self.fmt == Format::Laz)
+                let grid = self.grid_step.map(|step| Quantum {
+                    scale: DVec3::splat(step),
+                    offset: chunk.georef.map_or(DVec3::ZERO, |g| g.origin),
+                });
+                let layout = las::Layout::with_grid(chunk, self.fmt == Format::Laz, grid)
                     .map_err(|m| self.malformed(m))?;
                 let w = las::file_writer(file(&self.tmp)?);
                 SinkKind::Las(Box::new(

@@ -46,7 +46,8 @@ pub fn splat(s: &Splats, view: View, width: u32, height: u32, area: Area) -> Vec
     let scale = 0.94 * (aw / ext.x).min(ah / ext.y);
     let centre = (lo + hi) * 0.5;
     let mid = Vec2::new(ax + aw * 0.5, ay + ah * 0.5);
-    let radius = (s.delta * scale).clamp(1.0, 6.0);
+    // Random samples leave gaps wider than δ, the median spacing; 1.4δ closes most.
+    let radius = (1.4 * s.delta * scale).clamp(1.0, 8.0);
     // Light from over the viewer's left shoulder; two-sided, as normals may face away.
     let light = (back * 2.0 + up - right).normalize();
     for i in 0..n {
