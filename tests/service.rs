@@ -52,6 +52,8 @@ impl Drop for Server {
     }
 }
 
+mod common;
+
 fn cloud(n: usize) -> Vec<u8> {
     let c = sample_uniform(&shapes::icosphere(1.0, 4), n, 7);
     ply::to_bytes(
@@ -1231,6 +1233,17 @@ async fn las_uploads_come_back_as_laz_on_their_grid_and_as_a_preview() {
     assert_eq!(bad.status(), 400);
     let p: Value = bad.json().await.unwrap();
     assert_eq!(p["code"], "missing-attribute", "{p}");
+    // E57 is found by its signature whatever the content type says.
+    let r = client()
+        .post(format!("{}/v1/jobs?pipeline=normals", s.url))
+        .header("content-type", "application/octet-stream")
+        .body(common::two_scan_e57())
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 202, "{:?}", r.text().await);
+    let v: Value = r.json().await.unwrap();
+    assert_eq!(v["input"]["points"], 100, "{v}");
 }
 
 /// Every `crease_…` metric name in `text`, histogram suffixes removed.

@@ -222,13 +222,31 @@ fn colours(
                 .collect();
             let key = Key::Bar {
                 title: "height (z)".into(),
-                lo: format!("{lo:.6}"),
-                hi: format!("{hi:.6}"),
+                lo: label(lo),
+                hi: label(hi),
                 map: colormap::viridis,
             };
             (cols, key)
         }
     })
+}
+
+/// A value in at most 8 characters, to fit the key: 3 decimals, trailing zeros dropped, or
+/// scientific notation for large magnitudes.
+fn label(v: f64) -> String {
+    if v.abs() >= 1e5 {
+        return format!("{v:.2e}");
+    }
+    let int_digits = format!("{}", v.abs().trunc() as u64).len();
+    let sign = usize::from(v < 0.0);
+    let decimals = 3.min(8usize.saturating_sub(int_digits + sign + 1));
+    let s = format!("{v:.decimals$}");
+    let s = if s.contains('.') {
+        s.trim_end_matches('0').trim_end_matches('.')
+    } else {
+        &s
+    };
+    s.to_string()
 }
 
 /// Renders `cloud` as PNG bytes; the same cloud and options give the same bytes.
@@ -328,6 +346,23 @@ mod tests {
         )
         .unwrap();
         assert_ne!(a, nrm);
+    }
+
+    #[test]
+    fn key_labels_fit_eight_characters() {
+        for v in [
+            323.987,
+            -291.981_43,
+            0.0,
+            1.5,
+            5_400_000.123,
+            -1e-4,
+            99_999.999,
+        ] {
+            assert!(label(v).len() <= 8, "{v}: {}", label(v));
+        }
+        assert_eq!(label(323.9870), "323.987");
+        assert_eq!(label(2.0), "2");
     }
 
     #[test]
