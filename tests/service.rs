@@ -1314,3 +1314,164 @@ async fn every_metric_the_dashboard_and_rules_query_is_exposed() {
         assert!(dash.contains(needle), "dashboard lacks {needle}");
     }
 }
+
+/// An S3-compatible server (moto, from the project's .venv) on a free loopback port.
+struct S3Server {
+    child: Child,
+    url: String,
+}
+
+impl S3Server {
+    fn start() -> S3Server {
+        let bin = Path::new(env!("CARGO_MANIFEST_DIR")).join(".venv/bin/moto_server");
+        assert!(
+            bin.exists(),
+            "{} is missing; `make test` installs it (moto[server] in PY_TOOLS)",
+            bin.display()
+        );
+        let port = std::net::TcpListener::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port();
+        let child = Command::new(bin)
+            .args(["-H", "127.0.0.1", "-p", &port.to_string()])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("start moto_server");
+        // Dropping the server kills and reaps the child, on every path below.
+        let server = S3Server {
+            child,
+            url: format!("http://127.0.0.1:{port}"),
+        };
+        for _ in 0..200 {
+            if std::net::TcpStream::connect(("127.0.0.1", port)).is_ok() {
+                return server;
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        panic!("moto_server did not start on {}", server.url);
+    }
+
+    fn env(&self) -> Vec<(&'static str, String)> {
+        vec![
+            ("AWS_ENDPOINT", self.url.clone()),
+            ("AWS_ALLOW_HTTP", "true".into()),
+            ("AWS_ACCESS_KEY_ID", "testing".into()),
+            ("AWS_SECRET_ACCESS_KEY", "testing".into()),
+            ("AWS_REGION", "us-east-1".into()),
+        ]
+    }
+
+    async fn keys(&self, bucket: &str) -> String {
+        client()
+            .get(format!("{}/{bucket}?list-type=2", self.url))
+            .send()
+            .await
+            .unwrap()
+            .text()
+            .await
+            .unwrap()
+    }
+}
+
+impl Drop for S3Server {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+#[tokio::test]
+async fn blobs_live_in_an_s3_bucket_with_multipart_uploads_and_a_missing_bucket_fails_at_start() {
+    let s3 = S3Server::start();
+    let r = client()
+        .put(format!("{}/crease-test", s3.url))
+        .send()
+        .await
+        .unwrap();
+    assert!(r.status().is_success(), "create bucket: {}", r.status());
+    let (_d, dir) = tmp();
+    let env = s3.env();
+    let env: Vec<(&str, &str)> = env.iter().map(|(k, v)| (*k, v.as_str())).collect();
+    let s = Server::start(
+        &dir.join("data"),
+        &["--workers", "1", "--blobs", "s3://crease-test/farm"],
+        &env,
+    );
+    let id = submit_ok(&s, "pipeline=normals", cloud(3_000)).await;
+    let j = wait_state(&s, &id, &["succeeded", "failed"], 60).await;
+    assert_eq!(j["state"], "succeeded", "{j}");
+    let out = ply::parse(&result_bytes(&s, &id, "ply").await)
+        .unwrap()
+        .cloud;
+    assert_eq!(out.len(), 3_000);
+    assert!(out.normals.is_some());
+    let keys = s3.keys("crease-test").await;
+    assert!(keys.contains(&format!("farm/inputs/{id}.ply")), "{keys}");
+    assert!(keys.contains(&format!("farm/results/{id}.ply")), "{keys}");
+    assert!(
+        !dir.join("data/blobs").exists(),
+        "nothing is kept on the local disk"
+    );
+    // An input over one 8 MiB part goes up as a multipart upload, whole before the 202.
+    let big = cloud(800_000);
+    assert!(big.len() > 9 << 20);
+    let r = client()
+        .post(format!("{}/v1/jobs?pipeline=normals", s.url))
+        .header("content-type", "application/ply")
+        .body(big)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 202);
+    let big_id = r.json::<Value>().await.unwrap()["id"]
+        .as_str()
+        .unwrap()
+        .to_string();
+    let keys = s3.keys("crease-test").await;
+    assert!(
+        keys.contains(&format!("farm/inputs/{big_id}.ply")),
+        "{keys}"
+    );
+    let _ = client()
+        .delete(format!("{}/v1/jobs/{big_id}", s.url))
+        .send()
+        .await;
+    // Losing the bucket turns /readyz 503; it recovers on its own once the bucket is back.
+    let ready = || async {
+        client()
+            .get(format!("{}/readyz", s.url))
+            .send()
+            .await
+            .unwrap()
+            .status()
+    };
+    assert_eq!(ready().await, 200);
+    let r = client()
+        .post(format!("{}/moto-api/reset", s3.url))
+        .send()
+        .await
+        .unwrap();
+    assert!(r.status().is_success());
+    assert_eq!(ready().await, 503, "bucket gone");
+    client()
+        .put(format!("{}/crease-test", s3.url))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(ready().await, 200, "bucket back");
+    // A bucket that does not exist: one line naming it, before serving.
+    let o = Command::new(env!("CARGO_BIN_EXE_crease"))
+        .args(["serve", "--addr", "127.0.0.1:0", "--data-dir"])
+        .arg(dir.join("other"))
+        .args(["--blobs", "s3://no-such-bucket/x"])
+        .envs(env.iter().copied())
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success());
+    assert!(err.contains("no-such-bucket"), "{err}");
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+}

@@ -16,6 +16,10 @@ pub struct ServeArgs {
     /// Folder for the job database, inputs and results.
     #[arg(long, default_value = "crease-data", env = "CREASE_DATA_DIR")]
     pub data_dir: PathBuf,
+    /// Where inputs and results live: file://DIR (default: the data dir) or
+    /// s3://BUCKET/PREFIX (endpoint, region and keys from the AWS_* variables).
+    #[arg(long, env = "CREASE_BLOBS")]
+    pub blobs: Option<String>,
     /// Concurrent jobs (default: cores; 0 accepts jobs without running them).
     #[arg(long, env = "CREASE_WORKERS")]
     pub workers: Option<usize>,
@@ -83,6 +87,7 @@ fn serve_config(a: ServeArgs) -> Result<Config, CliError> {
     Ok(Config {
         addr: a.addr,
         data_dir: a.data_dir,
+        blobs: a.blobs,
         workers: a
             .workers
             .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())),

@@ -16,7 +16,7 @@ use std::sync::{Arc, Mutex};
 use thiserror::Error;
 use tokio::sync::Notify;
 
-use jobs::{blob, events, metrics, store, worker};
+use jobs::{blob, events, metrics, object_blobs, store, worker};
 
 /// Errors that stop the service from starting.
 #[derive(Debug, Error)]
@@ -40,6 +40,9 @@ pub enum ServeError {
         /// The underlying error.
         source: std::io::Error,
     },
+    /// The blob store cannot be used (bad URL, missing bucket, wrong credentials).
+    #[error("blob store: {0}")]
+    Blobs(#[from] blob::BlobError),
     /// Metrics registration failed.
     #[error("metrics: {0}")]
     Metrics(#[from] prometheus::Error),
@@ -71,6 +74,26 @@ async fn shutdown_signal() {
     tracing::info!("shutting down");
 }
 
+/// The blob store `--blobs` names, checked with a write and a delete before serving.
+async fn open_blobs(config: &Config) -> Result<Arc<dyn blob::BlobStore>, ServeError> {
+    let local = |dir: &std::path::Path| {
+        blob::LocalBlobs::open(dir).map_err(|source| ServeError::DataDir {
+            path: dir.to_path_buf(),
+            source,
+        })
+    };
+    let blobs: Arc<dyn blob::BlobStore> = match config.blobs.as_deref() {
+        None => Arc::new(local(&config.data_dir)?),
+        Some(u) if u.starts_with("file://") => Arc::new(local(std::path::Path::new(&u[7..]))?),
+        Some(u) => Arc::new(object_blobs::ObjectBlobs::open(
+            u,
+            config.data_dir.join("staging"),
+        )?),
+    };
+    blobs.ping().await?;
+    Ok(blobs)
+}
+
 /// Opens the stores, re-queues jobs a crash left running, starts the workers and serves.
 pub async fn serve(config: Config) -> Result<(), ServeError> {
     std::fs::create_dir_all(&config.data_dir).map_err(|source| ServeError::DataDir {
@@ -78,12 +101,7 @@ pub async fn serve(config: Config) -> Result<(), ServeError> {
         source,
     })?;
     let store = Arc::new(store::SqliteStore::open(&config.data_dir).await?);
-    let blobs = Arc::new(blob::LocalBlobs::open(&config.data_dir).map_err(|source| {
-        ServeError::DataDir {
-            path: config.data_dir.clone(),
-            source,
-        }
-    })?);
+    let blobs = open_blobs(&config).await?;
     let app = Arc::new(App {
         store,
         blobs,

@@ -1,5 +1,5 @@
 //! The blob store for job inputs and results: a trait, and the local-filesystem implementation
-//! under the data dir. An S3 implementation (object_store) plugs in behind the same trait.
+//! under the data dir; `object_blobs` has the S3 one behind the same trait.
 //! Keys are built only from server-generated job ids, never from request text.
 
 use std::path::{Path, PathBuf};
@@ -18,6 +18,17 @@ pub enum BlobError {
         /// The underlying error.
         source: std::io::Error,
     },
+    /// The object store answered with an error (missing bucket, wrong credentials, ...).
+    #[error("object store {url}: {message}")]
+    Remote {
+        /// The store's URL.
+        url: String,
+        /// What it said.
+        message: String,
+    },
+    /// The `--blobs` URL is not usable.
+    #[error("--blobs {0}")]
+    Config(String),
 }
 
 /// What a blob holds.
@@ -42,6 +53,11 @@ impl BlobKey {
     /// The key of `kind` for job `job`.
     pub fn new(kind: BlobKind, job: uuid::Uuid) -> Self {
         Self { kind, job }
+    }
+
+    /// The blob's path under the store's root, e.g. `results/<uuid>.ply`.
+    pub fn relative(&self) -> String {
+        self.rel()
     }
 
     fn rel(&self) -> String {

@@ -6,6 +6,7 @@ pub mod events;
 pub mod intake;
 pub mod lifecycle;
 pub mod metrics;
+pub mod object_blobs;
 pub mod store;
 pub mod worker;
 
@@ -26,6 +27,8 @@ pub struct Config {
     pub addr: SocketAddr,
     /// Folder for the job database, inputs and results.
     pub data_dir: PathBuf,
+    /// `--blobs`: `file://DIR` or `s3://BUCKET/PREFIX`; `None` keeps blobs in the data dir.
+    pub blobs: Option<String>,
     /// Concurrent jobs (0 = accept only, for API-only replicas).
     pub workers: usize,
     /// Queued jobs beyond which uploads get 429.
