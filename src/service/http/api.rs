@@ -537,46 +537,51 @@ async fn get_result(
             )),
             (false, _) => BlobKind::Result,
         };
+    // The stored formats stream from the blob store as they are.
+    if kind == BlobKind::GraphObj || fmt == ResultFormat::Ply {
+        let ctype = if kind == BlobKind::GraphObj {
+            "model/obj"
+        } else {
+            "application/ply"
+        };
+        let stream = app
+            .blobs
+            .stream(&BlobKey::new(kind, uuid))
+            .await
+            .map_err(|e| ApiError::Internal(e.to_string()))?;
+        let body = axum::body::Body::from_stream(stream);
+        return Ok(([(header::CONTENT_TYPE, ctype)], body).into_response());
+    }
     let bytes = app
         .blobs
         .get(&BlobKey::new(kind, uuid))
         .await
         .map_err(|e| ApiError::Internal(e.to_string()))?;
-    if kind == BlobKind::GraphObj {
-        return Ok(([(header::CONTENT_TYPE, "model/obj")], bytes).into_response());
-    }
-    let (body, ctype) = match fmt {
-        ResultFormat::Ply => (bytes, "application/ply"),
-        other => {
-            tokio::task::spawn_blocking(move || -> Result<(Vec<u8>, &'static str), ApiError> {
-                let cloud = io::decode_cloud(io::Format::Ply, &bytes, BinLayout::Xyz)
-                    .map_err(ApiError::Internal)?;
-                let (fmt, layout, ctype) = match other {
-                    ResultFormat::PlyAscii => (io::Format::Ply, BinLayout::Xyz, "application/ply"),
-                    ResultFormat::Bin if cloud.normals.is_some() => {
-                        (io::Format::Bin, BinLayout::Xyzn, "application/octet-stream")
-                    }
-                    ResultFormat::Bin => {
-                        (io::Format::Bin, BinLayout::Xyz, "application/octet-stream")
-                    }
-                    ResultFormat::Las => (io::Format::Las, BinLayout::Xyz, "application/vnd.las"),
-                    ResultFormat::Laz => {
-                        (io::Format::Laz, BinLayout::Xyz, "application/vnd.laszip")
-                    }
-                    _ => (io::Format::Xyz, BinLayout::Xyz, "text/plain"),
-                };
-                let opts = io::WriteOptions {
-                    ascii: true,
-                    layout,
-                };
-                let body = io::encode_cloud(fmt, &cloud, &opts)
-                    .map_err(|e| ApiError::bad("unsupported-format", e))?;
-                Ok((body, ctype))
-            })
-            .await
-            .map_err(|e| ApiError::Internal(e.to_string()))??
-        }
-    };
+    // Converted formats: decoded and re-encoded off the async threads.
+    let (body, ctype) =
+        tokio::task::spawn_blocking(move || -> Result<(Vec<u8>, &'static str), ApiError> {
+            let cloud = io::decode_cloud(io::Format::Ply, &bytes, BinLayout::Xyz)
+                .map_err(ApiError::Internal)?;
+            let (fmt, layout, ctype) = match fmt {
+                ResultFormat::PlyAscii => (io::Format::Ply, BinLayout::Xyz, "application/ply"),
+                ResultFormat::Bin if cloud.normals.is_some() => {
+                    (io::Format::Bin, BinLayout::Xyzn, "application/octet-stream")
+                }
+                ResultFormat::Bin => (io::Format::Bin, BinLayout::Xyz, "application/octet-stream"),
+                ResultFormat::Las => (io::Format::Las, BinLayout::Xyz, "application/vnd.las"),
+                ResultFormat::Laz => (io::Format::Laz, BinLayout::Xyz, "application/vnd.laszip"),
+                _ => (io::Format::Xyz, BinLayout::Xyz, "text/plain"),
+            };
+            let opts = io::WriteOptions {
+                ascii: true,
+                layout,
+            };
+            let body = io::encode_cloud(fmt, &cloud, &opts)
+                .map_err(|e| ApiError::bad("unsupported-format", e))?;
+            Ok((body, ctype))
+        })
+        .await
+        .map_err(|e| ApiError::Internal(e.to_string()))??;
     Ok(([(header::CONTENT_TYPE, ctype)], body).into_response())
 }
 

@@ -31,6 +31,9 @@ pub enum BlobError {
     Config(String),
 }
 
+/// A blob's bytes as a stream of chunks.
+pub type ByteStream = futures::stream::BoxStream<'static, Result<bytes::Bytes, std::io::Error>>;
+
 /// What a blob holds.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum BlobKind {
@@ -77,6 +80,8 @@ pub trait BlobStore: Send + Sync {
     async fn put_file(&self, key: &BlobKey, src: &Path) -> Result<(), BlobError>;
     /// Reads the blob `key`.
     async fn get(&self, key: &BlobKey) -> Result<Vec<u8>, BlobError>;
+    /// Streams the blob `key` in chunks, for downloads that need not hold it whole.
+    async fn stream(&self, key: &BlobKey) -> Result<ByteStream, BlobError>;
     /// Removes the blob `key` if present.
     async fn delete(&self, key: &BlobKey) -> Result<(), BlobError>;
     /// A local folder for staging uploads and results before `put_file`.
@@ -135,6 +140,19 @@ impl BlobStore for LocalBlobs {
                 key: key.rel(),
                 source,
             })
+    }
+
+    async fn stream(&self, key: &BlobKey) -> Result<ByteStream, BlobError> {
+        let f = tokio::fs::File::open(self.root.join(key.rel()))
+            .await
+            .map_err(|source| BlobError::Io {
+                key: key.rel(),
+                source,
+            })?;
+        Ok(Box::pin(tokio_util::io::ReaderStream::with_capacity(
+            f,
+            1 << 16,
+        )))
     }
 
     async fn delete(&self, key: &BlobKey) -> Result<(), BlobError> {

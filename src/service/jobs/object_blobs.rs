@@ -12,7 +12,7 @@ use object_store::path::Path as ObjectPath;
 use object_store::{ObjectStore, ObjectStoreExt, PutPayload, WriteMultipart};
 use tokio::io::AsyncReadExt;
 
-use super::blob::{BlobError, BlobKey, BlobStore};
+use super::blob::{BlobError, BlobKey, BlobStore, ByteStream};
 
 /// Parts of a multipart upload.
 const PART: usize = 8 << 20;
@@ -127,6 +127,18 @@ impl BlobStore for ObjectBlobs {
             .map_err(|e| remote(&self.url, e))?;
         let b = r.bytes().await.map_err(|e| remote(&self.url, e))?;
         Ok(b.to_vec())
+    }
+
+    async fn stream(&self, key: &BlobKey) -> Result<ByteStream, BlobError> {
+        use futures::StreamExt;
+        let r = self
+            .store
+            .get(&self.path(key))
+            .await
+            .map_err(|e| remote(&self.url, e))?;
+        Ok(r.into_stream()
+            .map(|c| c.map_err(std::io::Error::other))
+            .boxed())
     }
 
     async fn delete(&self, key: &BlobKey) -> Result<(), BlobError> {
