@@ -19,7 +19,7 @@ const PART: usize = 8 << 20;
 
 /// Blobs in an S3-compatible bucket under a key prefix; uploads stage in a local folder.
 pub struct ObjectBlobs {
-    store: Arc<dyn ObjectStore>,
+    bucket: Arc<dyn ObjectStore>,
     prefix: String,
     url: String,
     staging: PathBuf,
@@ -56,7 +56,7 @@ impl ObjectBlobs {
             source,
         })?;
         Ok(Self {
-            store: Arc::new(store),
+            bucket: Arc::new(store),
             prefix: parsed.path().trim_matches('/').to_string(),
             url: url.to_string(),
             staging,
@@ -88,13 +88,13 @@ impl BlobStore for ObjectBlobs {
         let len = tokio::fs::metadata(src).await.map_err(io)?.len();
         if len as usize <= PART {
             let bytes = tokio::fs::read(src).await.map_err(io)?;
-            self.store
+            self.bucket
                 .put(&path, PutPayload::from(bytes))
                 .await
                 .map_err(|e| remote(&self.url, e))?;
         } else {
             let upload = self
-                .store
+                .bucket
                 .put_multipart(&path)
                 .await
                 .map_err(|e| remote(&self.url, e))?;
@@ -121,7 +121,7 @@ impl BlobStore for ObjectBlobs {
 
     async fn get(&self, key: &BlobKey) -> Result<Vec<u8>, BlobError> {
         let r = self
-            .store
+            .bucket
             .get(&self.path(key))
             .await
             .map_err(|e| remote(&self.url, e))?;
@@ -132,7 +132,7 @@ impl BlobStore for ObjectBlobs {
     async fn stream(&self, key: &BlobKey) -> Result<ByteStream, BlobError> {
         use futures::StreamExt;
         let r = self
-            .store
+            .bucket
             .get(&self.path(key))
             .await
             .map_err(|e| remote(&self.url, e))?;
@@ -142,7 +142,7 @@ impl BlobStore for ObjectBlobs {
     }
 
     async fn delete(&self, key: &BlobKey) -> Result<(), BlobError> {
-        match self.store.delete(&self.path(key)).await {
+        match self.bucket.delete(&self.path(key)).await {
             Ok(()) | Err(object_store::Error::NotFound { .. }) => Ok(()),
             Err(e) => Err(remote(&self.url, e)),
         }
@@ -168,11 +168,11 @@ impl BlobStore for ObjectBlobs {
             },
             other => other,
         };
-        self.store
+        self.bucket
             .put(&p, PutPayload::from_static(b"ok"))
             .await
             .map_err(hint)?;
-        self.store
+        self.bucket
             .delete(&p)
             .await
             .map_err(|e| remote(&self.url, e))
