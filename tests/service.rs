@@ -106,7 +106,18 @@ async fn wait_state(s: &Server, id: &str, want: &[&str], secs: u64) -> Value {
 }
 
 async fn submit_ok(s: &Server, query: &str, body: Vec<u8>) -> String {
-    let r = post(s, query, body).await;
+    submit_as(s, query, "application/ply", body).await
+}
+
+/// Uploads `body` with content type `ctype`, expects a 202 and returns the job id.
+async fn submit_as(s: &Server, query: &str, ctype: &str, body: Vec<u8>) -> String {
+    let r = client()
+        .post(format!("{}/v1/jobs?{query}", s.url))
+        .header("content-type", ctype)
+        .body(body)
+        .send()
+        .await
+        .unwrap();
     assert_eq!(r.status(), 202, "{:?}", r.text().await);
     let v: Value = r.json().await.unwrap();
     v["id"].as_str().unwrap().to_string()
@@ -1184,18 +1195,7 @@ async fn las_uploads_come_back_as_laz_on_their_grid_and_as_a_preview() {
     });
     let world: Vec<glam::DVec3> = (0..scan.len()).map(|i| scan.world(i)).collect();
     let body = las::to_bytes(&scan, false).unwrap();
-    let r = client()
-        .post(format!("{}/v1/jobs?pipeline=normals", s.url))
-        .header("content-type", "application/vnd.las")
-        .body(body)
-        .send()
-        .await
-        .unwrap();
-    assert_eq!(r.status(), 202, "{:?}", r.text().await);
-    let id = r.json::<Value>().await.unwrap()["id"]
-        .as_str()
-        .unwrap()
-        .to_string();
+    let id = submit_as(&s, "pipeline=normals", "application/vnd.las", body).await;
     let j = wait_state(&s, &id, &["succeeded", "failed"], 60).await;
     assert_eq!(j["state"], "succeeded", "{j}");
     let laz = result_bytes(&s, &id, "laz").await;
@@ -1234,16 +1234,14 @@ async fn las_uploads_come_back_as_laz_on_their_grid_and_as_a_preview() {
     let p: Value = bad.json().await.unwrap();
     assert_eq!(p["code"], "missing-attribute", "{p}");
     // E57 is found by its signature whatever the content type says.
-    let r = client()
-        .post(format!("{}/v1/jobs?pipeline=normals", s.url))
-        .header("content-type", "application/octet-stream")
-        .body(common::two_scan_e57())
-        .send()
-        .await
-        .unwrap();
-    assert_eq!(r.status(), 202, "{:?}", r.text().await);
-    let v: Value = r.json().await.unwrap();
-    assert_eq!(v["input"]["points"], 100, "{v}");
+    let e57_id = submit_as(
+        &s,
+        "pipeline=normals",
+        "application/octet-stream",
+        common::two_scan_e57(),
+    )
+    .await;
+    assert_eq!(job(&s, &e57_id).await["input"]["points"], 100);
 }
 
 /// Every `crease_…` metric name in `text`, histogram suffixes removed.
@@ -1418,18 +1416,7 @@ async fn blobs_live_in_an_s3_bucket_with_multipart_uploads_and_a_missing_bucket_
     // An input over one 8 MiB part goes up as a multipart upload, whole before the 202.
     let big = cloud(800_000);
     assert!(big.len() > 9 << 20);
-    let r = client()
-        .post(format!("{}/v1/jobs?pipeline=normals", s.url))
-        .header("content-type", "application/ply")
-        .body(big)
-        .send()
-        .await
-        .unwrap();
-    assert_eq!(r.status(), 202);
-    let big_id = r.json::<Value>().await.unwrap()["id"]
-        .as_str()
-        .unwrap()
-        .to_string();
+    let big_id = submit_ok(&s, "pipeline=normals", big).await;
     let keys = s3.keys("crease-test").await;
     assert!(
         keys.contains(&format!("farm/inputs/{big_id}.ply")),

@@ -219,6 +219,21 @@ impl PointCloud {
         }
     }
 
+    /// Joins the chunks `next` yields one after another (all with the same columns) into one
+    /// cloud; `Ok(None)` when it yields none.
+    pub fn gather(
+        mut next: impl FnMut() -> Result<Option<PointCloud>, String>,
+    ) -> Result<Option<PointCloud>, String> {
+        let mut cloud: Option<PointCloud> = None;
+        while let Some(chunk) = next()? {
+            match &mut cloud {
+                None => cloud = Some(chunk),
+                Some(c) => c.concat(chunk).map_err(|e| e.to_string())?,
+            }
+        }
+        Ok(cloud)
+    }
+
     /// Appends every point of `other`, which must have the same normals and columns.
     pub fn concat(&mut self, other: PointCloud) -> Result<(), CloudError> {
         let same_columns = self.attributes.len() == other.attributes.len()

@@ -223,14 +223,7 @@ impl<T: Read + Seek> E57Chunks<T> {
 /// Decodes a whole E57 file, all scans merged (unvalidated).
 pub fn parse(bytes: &[u8]) -> Result<PointCloud, String> {
     let mut src = E57Chunks::from_bytes(bytes.to_vec())?;
-    let mut cloud: Option<PointCloud> = None;
-    while let Some(chunk) = src.next_chunk()? {
-        match &mut cloud {
-            None => cloud = Some(chunk),
-            Some(c) => c.concat(chunk).map_err(|e| e.to_string())?,
-        }
-    }
-    match cloud {
+    match PointCloud::gather(|| src.next_chunk())? {
         Some(c) if !c.is_empty() => Ok(c),
         _ => Err("the file holds no valid points".into()),
     }

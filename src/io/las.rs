@@ -377,14 +377,7 @@ impl LasChunks {
 /// Decodes a whole LAS/LAZ file (unvalidated).
 pub fn parse(bytes: &[u8]) -> Result<PointCloud, String> {
     let mut src = LasChunks::from_bytes(bytes.to_vec())?;
-    let mut cloud: Option<PointCloud> = None;
-    while let Some(chunk) = src.next_chunk()? {
-        match &mut cloud {
-            None => cloud = Some(chunk),
-            Some(c) => c.concat(chunk).map_err(|e| e.to_string())?,
-        }
-    }
-    cloud.ok_or_else(|| "the file holds no points".to_string())
+    PointCloud::gather(|| src.next_chunk())?.ok_or_else(|| "the file holds no points".to_string())
 }
 
 /// How a cloud's columns map onto LAS point records.
