@@ -26,6 +26,7 @@ demo: build $(VENV)/.tools
 	$(BIN) eval $(DEMO)/torus_normals.ply --reference $(DEMO)/torus.obj
 	$(BIN) synth cubes -o $(DEMO)/cubes_noisy.ply --points 30000 --noise 1.5 --seed 1
 	$(BIN) sharpness $(DEMO)/cubes_noisy.ply -o $(DEMO)/cubes_sharpness.ply
+	$(BIN) render $(DEMO)/cubes_sharpness.ply -o $(DEMO)/cubes_sharpness.png
 	@echo
 	@echo "demo outputs in $(DEMO)/:"
 	@echo "  torus.obj            reference mesh"
@@ -34,6 +35,7 @@ demo: build $(VENV)/.tools
 	@echo "  torus_normals.ply    oriented PCA normals recomputed from the bare points"
 	@echo "  cubes_noisy.ply      union of four cubes, noise 1.5 delta, exact sharpness_gt"
 	@echo "  cubes_sharpness.ply  the CNN's sharpness field next to sharpness_gt"
+	@echo "  cubes_sharpness.png  a picture of that field (crease render)"
 
 test: deploy-check
 	$(CARGO) fmt --check
