@@ -365,4 +365,33 @@ mod tests {
         let mut c = PointCloud::from_positions(vec![Vec3::ZERO; 3]);
         assert!(c.set_attribute("patch", AttrData::U32(vec![1, 2])).is_err());
     }
+
+    #[test]
+    fn a_georef_keeps_utm_coordinates_on_their_grid_through_f32_offsets() {
+        let q = Quantum {
+            scale: DVec3::splat(0.001),
+            offset: DVec3::new(500_000.0, 4_000_000.0, 0.0),
+        };
+        let g = Georef::centred(
+            DVec3::new(500_000.0, 4_000_000.0, 10.0),
+            DVec3::new(501_000.0, 4_001_000.0, 90.0),
+            Some(q),
+        );
+        assert_eq!(g.origin, DVec3::new(500_500.0, 4_000_500.0, 50.0));
+        // Every millimetre step within ±500 m comes back exactly after the f32 offset.
+        for k in [0i64, 1, 499_999, -499_999, 123_457] {
+            let w = q.offset
+                + DVec3::new(500_000.0, 500_000.0, 50_000.0) * 0.001
+                + DVec3::splat(k as f64 * 0.001);
+            let w = ((w - q.offset) / q.scale).round() * q.scale + q.offset;
+            assert_eq!(g.world(g.local(w)), w, "step {k}");
+        }
+        // Without a grid, the f32 offset holds the coordinate to f32 precision of the extent.
+        let free = Georef {
+            origin: g.origin,
+            quantum: None,
+        };
+        let w = DVec3::new(500_123.456_789, 4_000_987.654_321, 12.5);
+        assert!((free.world(free.local(w)) - w).abs().max_element() < 1e-4);
+    }
 }
