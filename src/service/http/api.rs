@@ -501,6 +501,20 @@ pub struct ResultQuery {
     format: Option<ResultFormat>,
 }
 
+/// The job `id` and its blob UUID, or a 409 saying that `what` once it has succeeded.
+async fn succeeded(app: &App, id: &str, what: &str) -> Result<(JobRecord, uuid::Uuid), ApiError> {
+    let job = find(app, id).await?;
+    if job.state != JobState::Succeeded {
+        return Err(ApiError::Conflict(format!(
+            "job {} is {}; {what} once it has succeeded",
+            job.id,
+            job.state.as_str()
+        )));
+    }
+    let uuid = uuid::Uuid::parse_str(&job.id).map_err(|e| ApiError::Internal(e.to_string()))?;
+    Ok((job, uuid))
+}
+
 /// Download a succeeded job's result.
 #[utoipa::path(get, path = "/v1/jobs/{id}/result", params(("id" = String, Path, description = "Job id"), ResultQuery),
     responses((status = 200, description = "The result cloud", content_type = "application/ply"), (status = 404, body = Problem, content_type = "application/problem+json"),
@@ -510,15 +524,7 @@ async fn get_result(
     Path(id): Path<String>,
     Query(q): Query<ResultQuery>,
 ) -> Result<Response, ApiError> {
-    let job = find(&app, &id).await?;
-    if job.state != JobState::Succeeded {
-        return Err(ApiError::Conflict(format!(
-            "job {} is {}; the result exists once it has succeeded",
-            job.id,
-            job.state.as_str()
-        )));
-    }
-    let uuid = uuid::Uuid::parse_str(&job.id).map_err(|e| ApiError::Internal(e.to_string()))?;
+    let (job, uuid) = succeeded(&app, &id, "the result exists").await?;
     let fmt = q.format.unwrap_or_default();
     let graph = matches!(job.spec.pipeline.last(), Some(Stage::Edges { .. }));
     let kind =
@@ -610,15 +616,7 @@ async fn get_preview(
     Path(id): Path<String>,
     Query(q): Query<PreviewQuery>,
 ) -> Result<Response, ApiError> {
-    let job = find(&app, &id).await?;
-    if job.state != JobState::Succeeded {
-        return Err(ApiError::Conflict(format!(
-            "job {} is {}; its preview exists once it has succeeded",
-            job.id,
-            job.state.as_str()
-        )));
-    }
-    let uuid = uuid::Uuid::parse_str(&job.id).map_err(|e| ApiError::Internal(e.to_string()))?;
+    let (_, uuid) = succeeded(&app, &id, "its preview exists").await?;
     let bytes = app
         .blobs
         .get(&BlobKey::new(BlobKind::Result, uuid))
