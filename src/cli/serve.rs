@@ -16,6 +16,18 @@ pub struct ServeArgs {
     /// Folder for the job database, inputs and results.
     #[arg(long, default_value = "crease-data", env = "CREASE_DATA_DIR")]
     pub data_dir: PathBuf,
+    /// Where jobs are recorded: sqlite://PATH (default: jobs.sqlite in the data dir; one
+    /// replica) or postgres://USER:PASSWORD@HOST:PORT/DB (many replicas).
+    #[arg(long, env = "CREASE_STORE")]
+    pub store: Option<String>,
+    /// This replica's name in job leases (default: $HOSTNAME, the process id and a random
+    /// suffix); must differ between replicas.
+    #[arg(long, env = "CREASE_REPLICA_ID")]
+    pub replica_id: Option<String>,
+    /// Seconds a running job's lease lasts without a heartbeat; a replica that dies loses its
+    /// jobs to the others after this long.
+    #[arg(long, default_value_t = 30, env = "CREASE_LEASE_SECS")]
+    pub lease_secs: u64,
     /// Where inputs and results live: file://DIR (default: the data dir) or
     /// s3://BUCKET/PREFIX (endpoint, region and keys from the AWS_* variables).
     #[arg(long, env = "CREASE_BLOBS")]
@@ -59,6 +71,13 @@ pub struct ServeArgs {
     pub auth_metrics: bool,
 }
 
+/// `$HOSTNAME-PID-XXXX`: a pod's name is its hostname; the suffix tells restarts apart.
+fn default_replica() -> String {
+    let host = std::env::var("HOSTNAME").unwrap_or_else(|_| "crease".into());
+    let tag = uuid::Uuid::new_v4().simple().to_string();
+    format!("{host}-{}-{}", std::process::id(), &tag[..4])
+}
+
 fn serve_config(a: ServeArgs) -> Result<Config, CliError> {
     let mut tokens: Vec<String> = std::env::var("CREASE_TOKENS")
         .unwrap_or_default()
@@ -87,6 +106,9 @@ fn serve_config(a: ServeArgs) -> Result<Config, CliError> {
     Ok(Config {
         addr: a.addr,
         data_dir: a.data_dir,
+        store: a.store,
+        replica: a.replica_id.unwrap_or_else(default_replica),
+        lease: secs(a.lease_secs.max(1)),
         blobs: a.blobs,
         workers: a
             .workers

@@ -51,7 +51,7 @@ pub enum ServeError {
     Server(std::io::Error),
 }
 
-/// Resolves on SIGINT or SIGTERM; running jobs are re-queued at the next start.
+/// Resolves on SIGINT or SIGTERM; running jobs then go back to the queue.
 async fn shutdown_signal() {
     let int = async {
         let _ = tokio::signal::ctrl_c().await;
@@ -100,8 +100,9 @@ pub async fn serve(config: Config) -> Result<(), ServeError> {
         path: config.data_dir.clone(),
         source,
     })?;
-    let store = Arc::new(store::SqliteStore::open(&config.data_dir).await?);
+    let store = store::open(config.store.as_deref(), &config.data_dir, &config.replica).await?;
     let blobs = open_blobs(&config).await?;
+    let notes = store.listen().await?;
     let app = Arc::new(App {
         store,
         blobs,
@@ -111,10 +112,14 @@ pub async fn serve(config: Config) -> Result<(), ServeError> {
         running: Mutex::new(HashMap::new()),
         config: config.clone(),
     });
-    jobs::lifecycle::requeue_running(&app).await?;
+    jobs::lifecycle::requeue_at_start(&app).await?;
+    if let Some(notes) = notes {
+        tokio::spawn(worker::listener(app.clone(), notes));
+    }
     for n in 0..config.workers {
         tokio::spawn(worker::run(app.clone(), n));
     }
+    tokio::spawn(worker::heartbeat(app.clone()));
     tokio::spawn(worker::reaper(app.clone()));
     let listener = tokio::net::TcpListener::bind(config.addr)
         .await
@@ -125,10 +130,12 @@ pub async fn serve(config: Config) -> Result<(), ServeError> {
     let local = listener.local_addr().map_err(ServeError::Server)?;
     // Tests and scripts read this line to find the port when --addr ends in :0.
     println!("crease listening on http://{local}");
-    tracing::info!(%local, workers = config.workers, "serving");
-    let router = http::api::router(app);
-    axum::serve(listener, router.into_make_service())
+    tracing::info!(%local, workers = config.workers, replica = %config.replica, "serving");
+    let router = http::api::router(app.clone());
+    let served = axum::serve(listener, router.into_make_service())
         .with_graceful_shutdown(shutdown_signal())
         .await
-        .map_err(ServeError::Server)
+        .map_err(ServeError::Server);
+    jobs::lifecycle::stop(&app).await;
+    served
 }

@@ -670,7 +670,9 @@ async fn job_events(
         .get("last-event-id")
         .and_then(|v| v.to_str().ok())
         .and_then(|v| v.trim().parse::<u64>().ok());
-    let (past, rx) = app.hub.subscribe(&job.id, job.attempts, after);
+    let (past, rx) = lifecycle::follow(&app, &job, after).await;
+    // Live events the replay already holds are skipped.
+    let seen = past.last().map(|e| e.id).or(after).unwrap_or(0);
     // Re-read after subscribing, so an end between the two reads is not missed.
     let job = find(&app, &id).await?;
     let mut first: Vec<SseEvent> = past.iter().map(sse).collect();
@@ -716,12 +718,13 @@ async fn job_events(
             );
         }
         // Ends right after `done`, without waiting for another event.
-        let live = futures::stream::unfold((rx, false), |(mut rx, finished)| async move {
+        let live = futures::stream::unfold((rx, false), move |(mut rx, finished)| async move {
             if finished {
                 return None;
             }
             loop {
                 match rx.recv().await {
+                    Ok(e) if e.id <= seen => continue,
                     Ok(e) => {
                         let last = e.kind == "done";
                         return Some((Ok(sse(&e)), (rx, last)));

@@ -94,6 +94,27 @@ struct Channel {
     next: u64,
 }
 
+impl Channel {
+    fn push(&mut self, ev: Event) {
+        if self.log.len() >= MAX_LOG {
+            if let Some(i) = self.log.iter().position(|e| e.kind == "progress") {
+                self.log.remove(i);
+            } else {
+                self.log.remove(0);
+            }
+        }
+        self.log.push(ev.clone());
+        let _ = self.tx.send(ev);
+    }
+}
+
+/// The static event name for a stored one (`state`, `progress`, `done`).
+pub fn kind_named(name: &str) -> Option<&'static str> {
+    ["state", "progress", "done"]
+        .into_iter()
+        .find(|k| *k == name)
+}
+
 /// Events a slow subscriber may fall behind by before it skips progress events.
 const LIVE_BUFFER: usize = 256;
 
@@ -117,24 +138,18 @@ impl Hub {
         f(ch)
     }
 
-    /// Appends an event for `job` (run `attempt`) and sends it to subscribers.
-    pub fn publish(&self, job: &str, attempt: u32, event: &JobEvent) {
-        self.with(job, attempt, |ch| {
+    /// Appends an event for `job` (run `attempt`), sends it to subscribers and returns it
+    /// with the id it was given.
+    pub fn publish(&self, job: &str, attempt: u32, event: &JobEvent) -> Event {
+        let ev = self.with(job, attempt, |ch| {
             ch.next = ch.next.max((attempt as u64) << 32) + 1;
             let ev = Event {
                 id: ch.next,
                 kind: event.kind(),
                 data: event.data(),
             };
-            if ch.log.len() >= MAX_LOG {
-                if let Some(i) = ch.log.iter().position(|e| e.kind == "progress") {
-                    ch.log.remove(i);
-                } else {
-                    ch.log.remove(0);
-                }
-            }
-            ch.log.push(ev.clone());
-            let _ = ch.tx.send(ev);
+            ch.push(ev.clone());
+            ev
         });
         if matches!(event, JobEvent::Done { .. }) {
             // The run is over. Live receivers still get what was sent; a later subscriber is
@@ -142,6 +157,24 @@ impl Hub {
             // the log and the channel's buffer, which is allocated whole, are released now
             // rather than when the reaper removes the job.
             self.forget(job);
+        }
+        ev
+    }
+
+    /// Passes on an event another replica published, keeping its id, to this replica's
+    /// subscribers of `job`; without subscribers there is nothing to do (replay then reads the
+    /// store).
+    pub fn inject(&self, job: &str, event: Event) {
+        let done = event.kind == "done";
+        let mut jobs = self.jobs.lock().unwrap_or_else(|p| p.into_inner());
+        if let Some(ch) = jobs.get_mut(job) {
+            if event.id > ch.next {
+                ch.next = event.id;
+                ch.push(event);
+            }
+            if done {
+                jobs.remove(job);
+            }
         }
     }
 

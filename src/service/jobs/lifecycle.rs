@@ -4,9 +4,11 @@
 
 use std::time::Duration;
 
+use tokio::sync::broadcast;
+
 use super::blob::{BlobKey, BlobKind};
-use super::events::JobEvent;
-use super::store::{Insert, JobFailure, JobRecord, JobState, StoreError};
+use super::events::{Event, JobEvent};
+use super::store::{Ender, Insert, JobFailure, JobRecord, JobState, Note, StoreError};
 use super::{now_ms, App};
 use crate::pipeline::RanWith;
 
@@ -40,16 +42,110 @@ pub async fn refresh_queue_depth(app: &App) {
 }
 
 /// Re-queues the jobs a crash or stop left running (at start-up, before the workers start).
-pub async fn requeue_running(app: &App) -> Result<(), StoreError> {
-    let n = app.store.requeue_running().await?;
+pub async fn requeue_at_start(app: &App) -> Result<(), StoreError> {
+    let n = app.store.requeue_at_start(now_ms()).await?;
     if n > 0 {
         tracing::warn!(
             requeued = n,
-            "re-queued jobs that were running when the service stopped"
+            "re-queued jobs that were running when their replica stopped"
         );
     }
     refresh_queue_depth(app).await;
     Ok(())
+}
+
+fn lease_ms(app: &App) -> i64 {
+    app.config.lease.as_millis() as i64
+}
+
+/// Renews this replica's leases, stops local runs whose lease was lost or whose cancel was
+/// requested (on any replica), and re-queues jobs whose replica stopped renewing.
+pub async fn keep_leases(app: &App) {
+    match app
+        .store
+        .heartbeat(&app.config.replica, now_ms(), lease_ms(app))
+        .await
+    {
+        Ok(held) => {
+            let running = app.running.lock().unwrap_or_else(|p| p.into_inner());
+            for (id, p) in running.iter() {
+                match held.iter().find(|h| &h.id == id) {
+                    Some(h) if !h.cancel_requested => {}
+                    Some(_) => p.cancel(),
+                    None => {
+                        tracing::warn!(id = %id, "lost the job's lease; another replica runs it now");
+                        p.cancel();
+                    }
+                }
+            }
+        }
+        Err(e) => tracing::warn!(error = %e, "cannot renew leases"),
+    }
+    match app.store.requeue_expired(now_ms()).await {
+        Ok(0) => {}
+        Ok(n) => {
+            tracing::warn!(
+                requeued = n,
+                "re-queued jobs whose replica stopped renewing their lease"
+            );
+            refresh_queue_depth(app).await;
+            app.wake.notify_waiters();
+        }
+        Err(e) => tracing::warn!(error = %e, "cannot re-queue lapsed jobs"),
+    }
+}
+
+/// At shutdown: stops local runs and hands their jobs back to the queue at once, so another
+/// replica (or the next start) runs them without waiting for the lease to lapse.
+pub async fn stop(app: &App) {
+    for p in app
+        .running
+        .lock()
+        .unwrap_or_else(|p| p.into_inner())
+        .values()
+    {
+        p.cancel();
+    }
+    match app.store.release(&app.config.replica).await {
+        Ok(0) => {}
+        Ok(n) => tracing::info!(requeued = n, "handed running jobs back to the queue"),
+        Err(e) => tracing::warn!(error = %e, "cannot hand running jobs back; their leases will lapse"),
+    }
+}
+
+/// Acts on a note from another replica: wakes workers, or passes an event on to local
+/// subscribers.
+pub fn on_note(app: &App, note: Note) {
+    match note {
+        Note::Queued => app.wake.notify_waiters(),
+        Note::Event { job, event } => app.hub.inject(&job, event),
+    }
+}
+
+/// Events of `job` after `after` (from the store where it keeps them, else this replica's
+/// hub), and a receiver for later ones. Subscribes first, so nothing falls between the two.
+pub async fn follow(
+    app: &App,
+    job: &JobRecord,
+    after: Option<u64>,
+) -> (Vec<Event>, broadcast::Receiver<Event>) {
+    let (local, rx) = app.hub.subscribe(&job.id, job.attempts, after);
+    match app.store.events_after(&job.id, after).await {
+        Ok(Some(stored)) if stored.len() >= local.len() => (stored, rx),
+        Ok(_) => (local, rx),
+        Err(e) => {
+            tracing::warn!(error = %e, "cannot read stored events; replaying this replica's");
+            (local, rx)
+        }
+    }
+}
+
+/// Publishes `ev` to this replica's subscribers and, through the store, to the others'.
+async fn announce(app: &App, job: &str, attempt: u32, ev: &JobEvent) {
+    let event = app.hub.publish(job, attempt, ev);
+    if let Err(e) = app.store.append_event(job, &event).await {
+        tracing::warn!(error = %e, "cannot send the job's event to other replicas");
+    }
 }
 
 /// Records a new queued job whose input blob is stored, if the queue has room (checked in
@@ -73,14 +169,17 @@ pub async fn submit(app: &App, job: &JobRecord) -> Result<Insert, StoreError> {
     Ok(r)
 }
 
-/// Claims the oldest queued job for a worker and announces it running.
+/// Claims the oldest queued job for a worker, under this replica's lease, and announces it
+/// running.
 pub async fn claim(app: &App) -> Result<Option<JobRecord>, StoreError> {
-    let job = app.store.claim_next(now_ms()).await?;
+    let job = app
+        .store
+        .claim_next(now_ms(), &app.config.replica, lease_ms(app))
+        .await?;
     if let Some(j) = &job {
         refresh_queue_depth(app).await;
         app.metrics.workers_busy.inc();
-        app.hub
-            .publish(&j.id, j.attempts, &JobEvent::state(JobState::Running));
+        announce(app, &j.id, j.attempts, &JobEvent::state(JobState::Running)).await;
     }
     Ok(job)
 }
@@ -90,19 +189,23 @@ pub fn release(app: &App) {
     app.metrics.workers_busy.dec();
 }
 
-/// Publishes progress of a running job.
-pub fn progress(app: &App, job: &str, attempt: u32, stage: &str, fraction: f32) {
+/// Publishes progress of a running job to this replica's subscribers.
+pub fn progress(app: &App, job: &str, attempt: u32, stage: &str, fraction: f32) -> Event {
     let ev = JobEvent::Progress {
         stage: stage.to_string(),
         progress: fraction,
     };
-    app.hub.publish(job, attempt, &ev);
+    app.hub.publish(job, attempt, &ev)
 }
 
-/// Writes the latest progress to the store (callers throttle this).
-pub async fn record_progress(app: &App, job: &str, stage: &str, fraction: f32) {
+/// Writes the latest progress to the store and sends its event to the other replicas
+/// (callers throttle this).
+pub async fn record_progress(app: &App, job: &str, stage: &str, fraction: f32, event: &Event) {
     if let Err(e) = app.store.set_progress(job, stage, fraction).await {
         tracing::warn!(error = %e, "cannot record progress");
+    }
+    if let Err(e) = app.store.append_event(job, event).await {
+        tracing::warn!(error = %e, "cannot send progress to other replicas");
     }
 }
 
@@ -114,17 +217,28 @@ pub fn stage_done(app: &App, stage: &str, secs: f64) {
         .observe(secs);
 }
 
-/// Ends a queued or running job: the record, the metrics and the final `state` and `done`
-/// events. Returns false, and records nothing, if the job had already ended.
-pub async fn finish(app: &App, job: &JobRecord, end: End) -> bool {
+/// Ends a job: the record, the metrics and the final `state` and `done` events. A worker
+/// (`by_worker`) ends the job it claimed under this replica's lease; otherwise the job must
+/// still be queued. Returns false, and records nothing, if the job had already ended or the
+/// lease was lost.
+pub async fn finish(app: &App, job: &JobRecord, end: End, by_worker: bool) -> bool {
     let (points, ran) = match &end.result {
         Some((n, ran)) => (Some(*n), Some(ran)),
         None => (None, None),
+    };
+    let by = if by_worker {
+        Ender::Worker {
+            owner: &app.config.replica,
+            attempt: job.attempts,
+        }
+    } else {
+        Ender::Queued
     };
     let stored = app
         .store
         .finish(
             &job.id,
+            by,
             end.state,
             end.error.as_ref(),
             points,
@@ -153,13 +267,12 @@ pub async fn finish(app: &App, job: &JobRecord, end: End) -> bool {
         app.metrics.points_processed.inc_by(job.input_points);
     }
     refresh_queue_depth(app).await;
-    app.hub
-        .publish(&job.id, job.attempts, &JobEvent::state(end.state));
+    announce(app, &job.id, job.attempts, &JobEvent::state(end.state)).await;
     let done = JobEvent::Done {
         state: end.state,
         error: end.error,
     };
-    app.hub.publish(&job.id, job.attempts, &done);
+    announce(app, &job.id, job.attempts, &done).await;
     true
 }
 
@@ -176,13 +289,17 @@ pub async fn cancel(app: &App, job: &JobRecord) -> Cancel {
                 result: None,
                 ran_for: None,
             };
-            if finish(app, job, end).await {
+            if finish(app, job, end, false).await {
                 Cancel::Ended
             } else {
                 Cancel::AlreadyEnded
             }
         }
         JobState::Running => {
+            // The replica running it sees the request at its next heartbeat.
+            if let Err(e) = app.store.request_cancel(&job.id).await {
+                tracing::warn!(error = %e, "cannot record the cancel request");
+            }
             if let Some(p) = app
                 .running
                 .lock()

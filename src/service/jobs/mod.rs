@@ -27,6 +27,12 @@ pub struct Config {
     pub addr: SocketAddr,
     /// Folder for the job database, inputs and results.
     pub data_dir: PathBuf,
+    /// `--store`: `sqlite://PATH` or `postgres://…`; `None` keeps `jobs.sqlite` in the data dir.
+    pub store: Option<String>,
+    /// This process's name in leases and notes (unique per replica).
+    pub replica: String,
+    /// How long a running job's lease lasts without a heartbeat.
+    pub lease: Duration,
     /// `--blobs`: `file://DIR` or `s3://BUCKET/PREFIX`; `None` keeps blobs in the data dir.
     pub blobs: Option<String>,
     /// Concurrent jobs (0 = accept only, for API-only replicas).

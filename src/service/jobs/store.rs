@@ -1,21 +1,27 @@
-//! The job store: a trait the handlers and workers use, and its SQLite implementation (a file
-//! in the data dir; WAL with synchronous=FULL, so a committed job survives a crash). A
-//! PostgreSQL implementation would claim with `FOR UPDATE SKIP LOCKED`.
+//! The job store: a trait the lifecycle uses, with two implementations. SQLite (a file in the
+//! data dir; WAL with synchronous=FULL, so a committed job survives a crash) serves one replica;
+//! PostgreSQL serves many, claiming with `FOR UPDATE SKIP LOCKED` and fanning events out with
+//! `LISTEN/NOTIFY`. Running jobs hold a lease that their replica renews; a job whose lease
+//! lapses (its replica died) goes back to the queue.
+
+pub mod postgres;
+pub mod sqlite;
+
+pub use postgres::PgStore;
+pub use sqlite::SqliteStore;
 
 use std::path::Path;
 use std::str::FromStr;
-use std::time::Duration;
+use std::sync::Arc;
 
 use async_trait::async_trait;
+use futures::stream::BoxStream;
 use serde::{Deserialize, Serialize};
-use sqlx::sqlite::{
-    SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions, SqliteRow,
-    SqliteSynchronous,
-};
 use sqlx::Row;
 use thiserror::Error;
 use utoipa::ToSchema;
 
+use super::events::Event;
 use crate::pipeline::{RanWith, Stage};
 
 /// Errors from the job store.
@@ -27,6 +33,9 @@ pub enum StoreError {
     /// A stored row could not be decoded.
     #[error("corrupt job row: {0}")]
     Corrupt(String),
+    /// The store cannot be opened (bad URL, unreachable server, failed migration).
+    #[error("{0}")]
+    Open(String),
 }
 
 /// Lifecycle of a job.
@@ -131,7 +140,7 @@ pub struct JobRecord {
     pub started_ms: Option<i64>,
     /// Unix milliseconds when it ended.
     pub finished_ms: Option<i64>,
-    /// Times a worker started it (restarts re-queue running jobs).
+    /// Times a worker started it (a lapsed lease or a restart re-queues running jobs).
     pub attempts: u32,
 }
 
@@ -142,15 +151,53 @@ pub enum Insert {
     New(JobRecord),
     /// A job with the same idempotency key exists; this is it.
     Existing(JobRecord),
-    /// The queue already holds this many jobs, at or over the capacity.
+    /// The queue already holds this many new jobs, at or over the capacity.
     QueueFull(u64),
 }
 
-/// Persistence of jobs, shared by the API and the workers.
+/// Who ends a job: the worker holding its lease, or a client cancelling it while queued.
+#[derive(Debug, Clone, Copy)]
+pub enum Ender<'a> {
+    /// The replica `owner` running attempt `attempt`; refused once its lease was lost.
+    Worker {
+        /// Replica id.
+        owner: &'a str,
+        /// The attempt it runs.
+        attempt: u32,
+    },
+    /// Nobody runs it; refused unless the job is still queued.
+    Queued,
+}
+
+/// A running job whose lease a heartbeat renewed.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Held {
+    /// Job id.
+    pub id: String,
+    /// A client asked to cancel it (possibly through another replica).
+    pub cancel_requested: bool,
+}
+
+/// A message from the store's fan-out (PostgreSQL `LISTEN/NOTIFY`).
+#[derive(Debug, Clone)]
+pub enum Note {
+    /// A job was queued or re-queued somewhere; idle workers should look.
+    Queued,
+    /// Another replica published this event of `job`.
+    Event {
+        /// Job id.
+        job: String,
+        /// The event, with the id its publisher gave it.
+        event: Event,
+    },
+}
+
+/// Persistence of jobs, shared by the API and the workers of every replica.
 #[async_trait]
 pub trait JobStore: Send + Sync {
     /// Inserts the queued `job` in one step with the capacity check, so the queue never holds
-    /// more than `capacity` jobs; or returns the existing job with the same idempotency key.
+    /// more than `capacity` new jobs (re-queued ones do not count); or returns the existing job
+    /// with the same idempotency key.
     async fn insert(&self, job: &JobRecord, capacity: usize) -> Result<Insert, StoreError>;
     /// The job submitted with idempotency key `key`.
     async fn by_idempotency_key(&self, key: &str) -> Result<Option<JobRecord>, StoreError>;
@@ -165,58 +212,105 @@ pub trait JobStore: Send + Sync {
     ) -> Result<Vec<JobRecord>, StoreError>;
     /// Number of jobs in `state`.
     async fn count(&self, state: JobState) -> Result<u64, StoreError>;
-    /// Moves the oldest queued job to running and returns it.
-    async fn claim_next(&self, now_ms: i64) -> Result<Option<JobRecord>, StoreError>;
+    /// Moves the oldest queued job to running under a lease of `lease_ms` held by `owner`.
+    async fn claim_next(
+        &self,
+        now_ms: i64,
+        owner: &str,
+        lease_ms: i64,
+    ) -> Result<Option<JobRecord>, StoreError>;
+    /// Renews the leases `owner` holds; returns the jobs it still holds.
+    async fn heartbeat(
+        &self,
+        owner: &str,
+        now_ms: i64,
+        lease_ms: i64,
+    ) -> Result<Vec<Held>, StoreError>;
+    /// Records a client's request to cancel a running job; false if it is not running.
+    async fn request_cancel(&self, id: &str) -> Result<bool, StoreError>;
     /// Records progress of a running job.
     async fn set_progress(&self, id: &str, stage: &str, progress: f32) -> Result<(), StoreError>;
-    /// Ends a queued or running job; false if it had already ended.
+    /// Ends a job `by` its worker or a client; false if it had already ended or `by` no
+    /// longer holds it.
+    #[allow(clippy::too_many_arguments)]
     async fn finish(
         &self,
         id: &str,
+        by: Ender<'_>,
         state: JobState,
         error: Option<&JobFailure>,
         result_points: Option<u64>,
         ran_with: Option<&RanWith>,
         now_ms: i64,
     ) -> Result<bool, StoreError>;
-    /// Deletes a job record.
+    /// Deletes a job record (and its stored events).
     async fn delete(&self, id: &str) -> Result<(), StoreError>;
-    /// Re-queues jobs left running by a crash; returns how many.
-    async fn requeue_running(&self) -> Result<u64, StoreError>;
+    /// At start-up: re-queues the running jobs nobody runs any more (SQLite: all of them, the
+    /// data dir has one replica; PostgreSQL: those whose lease lapsed); returns how many.
+    async fn requeue_at_start(&self, now_ms: i64) -> Result<u64, StoreError>;
+    /// Re-queues running jobs whose lease lapsed before `now_ms`; returns how many.
+    async fn requeue_expired(&self, now_ms: i64) -> Result<u64, StoreError>;
+    /// Re-queues the running jobs `owner` holds (it is stopping); returns how many.
+    async fn release(&self, owner: &str) -> Result<u64, StoreError>;
     /// Ids of ended jobs that finished before `before_ms`.
     async fn expired(&self, before_ms: i64) -> Result<Vec<String>, StoreError>;
     /// Checks that the store accepts writes.
     async fn ping(&self) -> Result<(), StoreError>;
+    /// Keeps `event` of `job` for replay and sends it to the other replicas; a no-op where
+    /// one replica holds every subscriber (SQLite).
+    async fn append_event(&self, _job: &str, _event: &Event) -> Result<(), StoreError> {
+        Ok(())
+    }
+    /// Stored events of `job` after `after`, oldest first; `None` where events are not
+    /// stored (the replica's own hub is then the replay log).
+    async fn events_after(
+        &self,
+        _job: &str,
+        _after: Option<u64>,
+    ) -> Result<Option<Vec<Event>>, StoreError> {
+        Ok(None)
+    }
+    /// Notes from the other replicas, for as long as the service runs; `None` where there are
+    /// no other replicas.
+    async fn listen(&self) -> Result<Option<BoxStream<'static, Note>>, StoreError> {
+        Ok(None)
+    }
 }
 
-/// The embedded SQLite job store.
-pub struct SqliteStore {
-    pool: SqlitePool,
+/// Opens the store `url` names (`sqlite://PATH`, `postgres://…`; `None` = `jobs.sqlite` in
+/// `data_dir`); `replica` names this process in leases and notes.
+pub async fn open(
+    url: Option<&str>,
+    data_dir: &Path,
+    replica: &str,
+) -> Result<Arc<dyn JobStore>, StoreError> {
+    match url {
+        None => Ok(Arc::new(SqliteStore::open(&data_dir.join("jobs.sqlite")).await?)),
+        Some(u) if u.starts_with("sqlite://") => {
+            let path = Path::new(&u["sqlite://".len()..]);
+            let file = if path.is_dir() || path.extension().is_none() {
+                path.join("jobs.sqlite")
+            } else {
+                path.to_path_buf()
+            };
+            if let Some(dir) = file.parent().filter(|d| !d.as_os_str().is_empty()) {
+                std::fs::create_dir_all(dir).map_err(|e| {
+                    StoreError::Open(format!(
+                        "cannot create {}: {e}; pass a writable --store sqlite://PATH",
+                        dir.display()
+                    ))
+                })?;
+            }
+            Ok(Arc::new(SqliteStore::open(&file).await?))
+        }
+        Some(u) if u.starts_with("postgres://") || u.starts_with("postgresql://") => {
+            Ok(Arc::new(PgStore::open(u, replica).await?))
+        }
+        Some(u) => Err(StoreError::Open(format!(
+            "--store {u}: unknown scheme; use sqlite://PATH or postgres://USER@HOST/DB"
+        ))),
+    }
 }
-
-const SCHEMA: &str = "CREATE TABLE IF NOT EXISTS jobs (
-    seq INTEGER PRIMARY KEY AUTOINCREMENT,
-    id TEXT NOT NULL UNIQUE,
-    state TEXT NOT NULL,
-    spec TEXT NOT NULL,
-    stage TEXT,
-    progress REAL NOT NULL DEFAULT 0,
-    input_points INTEGER NOT NULL,
-    result_points INTEGER,
-    error_code TEXT,
-    error_message TEXT,
-    idempotency_key TEXT UNIQUE,
-    created_ms INTEGER NOT NULL,
-    started_ms INTEGER,
-    finished_ms INTEGER,
-    attempts INTEGER NOT NULL DEFAULT 0
-);
-CREATE INDEX IF NOT EXISTS jobs_state ON jobs(state, seq);
-CREATE TABLE IF NOT EXISTS health (k INTEGER PRIMARY KEY, at INTEGER NOT NULL);";
-
-/// Schema changes after [`SCHEMA`], in order; `PRAGMA user_version` counts those applied, so a
-/// data dir written by an older binary is brought up to date at start-up.
-const MIGRATIONS: &[&str] = &["ALTER TABLE jobs ADD COLUMN ran_with TEXT"];
 
 /// The job columns, as a literal so every query stays a literal string.
 macro_rules! cols {
@@ -224,43 +318,18 @@ macro_rules! cols {
         "id, state, spec, stage, progress, input_points, result_points, ran_with, error_code, error_message, idempotency_key, created_ms, started_ms, finished_ms, attempts"
     };
 }
+pub(crate) use cols;
 
-impl SqliteStore {
-    /// Opens (creating if needed) `jobs.sqlite` in `dir`.
-    pub async fn open(dir: &Path) -> Result<Self, StoreError> {
-        let opts = SqliteConnectOptions::new()
-            .filename(dir.join("jobs.sqlite"))
-            .create_if_missing(true)
-            .journal_mode(SqliteJournalMode::Wal)
-            .synchronous(SqliteSynchronous::Full)
-            .busy_timeout(Duration::from_secs(10));
-        let pool = SqlitePoolOptions::new()
-            .max_connections(4)
-            .connect_with(opts)
-            .await?;
-        for stmt in SCHEMA.split(';').map(str::trim).filter(|s| !s.is_empty()) {
-            sqlx::query(stmt).execute(&pool).await?;
-        }
-        let version: i64 = sqlx::query_scalar("PRAGMA user_version")
-            .fetch_one(&pool)
-            .await?;
-        for (i, m) in MIGRATIONS.iter().enumerate().skip(version.max(0) as usize) {
-            let mut tx = pool.begin().await?;
-            sqlx::query(*m).execute(&mut *tx).await?;
-            // PRAGMA takes no bind parameters; the value is our own counter.
-            sqlx::query(sqlx::AssertSqlSafe(format!(
-                "PRAGMA user_version = {}",
-                i + 1
-            )))
-            .execute(&mut *tx)
-            .await?;
-            tx.commit().await?;
-        }
-        Ok(Self { pool })
-    }
-}
-
-fn decode(row: &SqliteRow) -> Result<JobRecord, StoreError> {
+/// Decodes a row of [`cols!`] from either database (both store these columns with the same
+/// Rust types: text, 64-bit integers and a double).
+pub(crate) fn decode<'r, R>(row: &'r R) -> Result<JobRecord, StoreError>
+where
+    R: Row,
+    &'static str: sqlx::ColumnIndex<R>,
+    String: sqlx::Decode<'r, R::Database> + sqlx::Type<R::Database>,
+    i64: sqlx::Decode<'r, R::Database> + sqlx::Type<R::Database>,
+    f64: sqlx::Decode<'r, R::Database> + sqlx::Type<R::Database>,
+{
     let corrupt = |e: String| StoreError::Corrupt(e);
     let state: String = row.try_get("state")?;
     let spec: String = row.try_get("spec")?;
@@ -292,194 +361,18 @@ fn decode(row: &SqliteRow) -> Result<JobRecord, StoreError> {
     })
 }
 
-#[async_trait]
-impl JobStore for SqliteStore {
-    async fn insert(&self, job: &JobRecord, capacity: usize) -> Result<Insert, StoreError> {
-        if let Some(key) = &job.idempotency_key {
-            if let Some(existing) = self.by_idempotency_key(key).await? {
-                return Ok(Insert::Existing(existing));
-            }
-        }
-        let spec =
-            serde_json::to_string(&job.spec).map_err(|e| StoreError::Corrupt(e.to_string()))?;
-        // One statement: SQLite runs writes one at a time, so the count cannot change between
-        // the check and the insert.
-        let r = sqlx::query(
-            "INSERT INTO jobs (id, state, spec, input_points, idempotency_key, created_ms)
-             SELECT ?, ?, ?, ?, ?, ? WHERE (SELECT COUNT(*) FROM jobs WHERE state = 'queued') < ?",
-        )
-        .bind(&job.id)
-        .bind(job.state.as_str())
-        .bind(spec)
-        .bind(job.input_points as i64)
-        .bind(&job.idempotency_key)
-        .bind(job.created_ms)
-        .bind(i64::try_from(capacity).unwrap_or(i64::MAX))
-        .execute(&self.pool)
-        .await;
-        match r {
-            Ok(r) if r.rows_affected() == 1 => Ok(Insert::New(job.clone())),
-            Ok(_) => Ok(Insert::QueueFull(self.count(JobState::Queued).await?)),
-            // A concurrent retry with the same key won the race.
-            Err(sqlx::Error::Database(e)) if e.is_unique_violation() => {
-                let key = job.idempotency_key.as_deref().unwrap_or_default();
-                match self.by_idempotency_key(key).await? {
-                    Some(existing) => Ok(Insert::Existing(existing)),
-                    None => Err(StoreError::Corrupt(e.to_string())),
-                }
-            }
-            Err(e) => Err(e.into()),
-        }
-    }
-
-    async fn by_idempotency_key(&self, key: &str) -> Result<Option<JobRecord>, StoreError> {
-        sqlx::query(concat!(
-            "SELECT ",
-            cols!(),
-            " FROM jobs WHERE idempotency_key = ?"
-        ))
-        .bind(key)
-        .fetch_optional(&self.pool)
-        .await?
-        .as_ref()
-        .map(decode)
-        .transpose()
-    }
-
-    async fn get(&self, id: &str) -> Result<Option<JobRecord>, StoreError> {
-        sqlx::query(concat!("SELECT ", cols!(), " FROM jobs WHERE id = ?"))
-            .bind(id)
-            .fetch_optional(&self.pool)
-            .await?
-            .as_ref()
-            .map(decode)
-            .transpose()
-    }
-
-    async fn list(
-        &self,
-        state: Option<JobState>,
-        limit: u32,
-        offset: u32,
-    ) -> Result<Vec<JobRecord>, StoreError> {
-        let rows = sqlx::query(concat!(
-            "SELECT ",
-            cols!(),
-            " FROM jobs WHERE (?1 IS NULL OR state = ?1) ORDER BY seq DESC LIMIT ?2 OFFSET ?3"
-        ))
-        .bind(state.map(JobState::as_str))
-        .bind(limit as i64)
-        .bind(offset as i64)
-        .fetch_all(&self.pool)
-        .await?;
-        rows.iter().map(decode).collect()
-    }
-
-    async fn count(&self, state: JobState) -> Result<u64, StoreError> {
-        let row = sqlx::query("SELECT COUNT(*) AS n FROM jobs WHERE state = ?")
-            .bind(state.as_str())
-            .fetch_one(&self.pool)
-            .await?;
-        Ok(row.try_get::<i64, _>("n")? as u64)
-    }
-
-    async fn claim_next(&self, now_ms: i64) -> Result<Option<JobRecord>, StoreError> {
-        // One statement, so two workers never claim the same job.
-        let q = concat!(
-            "UPDATE jobs SET state = 'running', started_ms = ?, attempts = attempts + 1, progress = 0 ",
-            "WHERE seq = (SELECT seq FROM jobs WHERE state = 'queued' ORDER BY seq LIMIT 1) AND state = 'queued' ",
-            "RETURNING ",
-            cols!()
-        );
-        sqlx::query(q)
-            .bind(now_ms)
-            .fetch_optional(&self.pool)
-            .await?
-            .as_ref()
-            .map(decode)
-            .transpose()
-    }
-
-    async fn set_progress(&self, id: &str, stage: &str, progress: f32) -> Result<(), StoreError> {
-        sqlx::query("UPDATE jobs SET stage = ?, progress = ? WHERE id = ? AND state = 'running'")
-            .bind(stage)
-            .bind(progress as f64)
-            .bind(id)
-            .execute(&self.pool)
-            .await?;
-        Ok(())
-    }
-
-    async fn finish(
-        &self,
-        id: &str,
-        state: JobState,
-        error: Option<&JobFailure>,
-        result_points: Option<u64>,
-        ran_with: Option<&RanWith>,
-        now_ms: i64,
-    ) -> Result<bool, StoreError> {
-        let ran_with = ran_with
-            .map(serde_json::to_string)
-            .transpose()
-            .map_err(|e| StoreError::Corrupt(e.to_string()))?;
-        let r = sqlx::query(
-            "UPDATE jobs SET state = ?, error_code = ?, error_message = ?, result_points = ?, ran_with = ?, finished_ms = ?,
-             progress = CASE WHEN ? = 'succeeded' THEN 1 ELSE progress END
-             WHERE id = ? AND state IN ('queued', 'running')",
-        )
-        .bind(state.as_str())
-        .bind(error.map(|e| e.code.clone()))
-        .bind(error.map(|e| e.message.clone()))
-        .bind(result_points.map(|v| v as i64))
-        .bind(ran_with)
-        .bind(now_ms)
-        .bind(state.as_str())
-        .bind(id)
-        .execute(&self.pool)
-        .await?;
-        Ok(r.rows_affected() > 0)
-    }
-
-    async fn delete(&self, id: &str) -> Result<(), StoreError> {
-        sqlx::query("DELETE FROM jobs WHERE id = ?")
-            .bind(id)
-            .execute(&self.pool)
-            .await?;
-        Ok(())
-    }
-
-    async fn requeue_running(&self) -> Result<u64, StoreError> {
-        let r =
-            sqlx::query("UPDATE jobs SET state = 'queued', progress = 0 WHERE state = 'running'")
-                .execute(&self.pool)
-                .await?;
-        Ok(r.rows_affected())
-    }
-
-    async fn expired(&self, before_ms: i64) -> Result<Vec<String>, StoreError> {
-        let rows = sqlx::query("SELECT id FROM jobs WHERE state IN ('succeeded', 'failed', 'cancelled') AND finished_ms < ?")
-            .bind(before_ms)
-            .fetch_all(&self.pool)
-            .await?;
-        rows.iter()
-            .map(|r| r.try_get::<String, _>("id").map_err(StoreError::from))
-            .collect()
-    }
-
-    async fn ping(&self) -> Result<(), StoreError> {
-        sqlx::query("INSERT INTO health (k, at) VALUES (1, strftime('%s','now')) ON CONFLICT(k) DO UPDATE SET at = excluded.at")
-            .execute(&self.pool)
-            .await?;
-        Ok(())
-    }
+/// JSON text of a job's spec and (once succeeded) what it ran with.
+pub(crate) fn to_json<T: Serialize>(v: &T) -> Result<String, StoreError> {
+    serde_json::to_string(v).map_err(|e| StoreError::Corrupt(e.to_string()))
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod contract {
+    //! The behaviour every store must have, run against each implementation.
     use super::*;
 
-    fn job(id: &str, key: Option<&str>) -> JobRecord {
+    /// A queued job with id `id`.
+    pub fn job(id: &str, key: Option<&str>) -> JobRecord {
         JobRecord {
             id: id.into(),
             state: JobState::Queued,
@@ -500,10 +393,8 @@ mod tests {
         }
     }
 
-    #[tokio::test]
-    async fn claims_in_order_once_and_requeues_after_a_crash() {
-        let dir = tempfile::tempdir().unwrap();
-        let s = SqliteStore::open(dir.path()).await.unwrap();
+    /// Claims in order and once, honours keys and capacity, and keeps ended jobs ended.
+    pub async fn claims_in_order_once(s: &dyn JobStore) {
         s.insert(&job("a", Some("k1")), 10).await.unwrap();
         s.insert(&job("b", None), 10).await.unwrap();
         assert!(
@@ -515,60 +406,71 @@ mod tests {
             Insert::QueueFull(2),
             "capacity"
         );
-        assert_eq!(s.claim_next(5).await.unwrap().unwrap().id, "a");
-        assert_eq!(s.claim_next(5).await.unwrap().unwrap().id, "b");
-        assert!(s.claim_next(5).await.unwrap().is_none());
-        drop(s);
-        let s = SqliteStore::open(dir.path()).await.unwrap();
-        assert_eq!(s.requeue_running().await.unwrap(), 2);
-        let a = s.claim_next(6).await.unwrap().unwrap();
-        assert_eq!((a.id.as_str(), a.attempts), ("a", 2));
+        let a = s.claim_next(5, "r1", 1000).await.unwrap().unwrap();
+        assert_eq!((a.id.as_str(), a.attempts), ("a", 1));
+        assert_eq!(s.claim_next(5, "r2", 1000).await.unwrap().unwrap().id, "b");
+        assert!(s.claim_next(5, "r1", 1000).await.unwrap().is_none());
+        // A client cannot end a running job directly; only its worker can.
+        assert!(!s
+            .finish("a", Ender::Queued, JobState::Cancelled, None, None, None, 6)
+            .await
+            .unwrap());
+        let by_a = Ender::Worker {
+            owner: "r1",
+            attempt: 1,
+        };
         assert!(s
-            .finish("a", JobState::Succeeded, None, Some(10), None, 7)
+            .finish("a", by_a, JobState::Succeeded, None, Some(10), None, 7)
             .await
             .unwrap());
         assert!(
-            !s.finish("a", JobState::Failed, None, None, None, 8)
+            !s.finish("a", by_a, JobState::Failed, None, None, None, 8)
                 .await
                 .unwrap(),
             "ended jobs stay ended"
         );
         assert_eq!(s.expired(8).await.unwrap(), vec!["a".to_string()]);
-        assert_eq!(s.count(JobState::Queued).await.unwrap(), 1);
+        assert_eq!(s.count(JobState::Running).await.unwrap(), 1);
     }
 
-    #[tokio::test]
-    async fn a_data_dir_of_the_first_schema_migrates_and_keeps_its_jobs() {
-        let dir = tempfile::tempdir().unwrap();
-        {
-            // What a binary before the `ran_with` column wrote.
-            let opts = SqliteConnectOptions::new()
-                .filename(dir.path().join("jobs.sqlite"))
-                .create_if_missing(true);
-            let pool = SqlitePoolOptions::new().connect_with(opts).await.unwrap();
-            for stmt in SCHEMA.split(';').map(str::trim).filter(|s| !s.is_empty()) {
-                sqlx::query(stmt).execute(&pool).await.unwrap();
-            }
-            sqlx::query("INSERT INTO jobs (id, state, spec, input_points, created_ms) VALUES ('old', 'queued', '{\"pipeline\":[{\"stage\":\"normals\"}]}', 5, 1)")
-                .execute(&pool)
-                .await
-                .unwrap();
-            pool.close().await;
-        }
-        let s = SqliteStore::open(dir.path()).await.unwrap();
-        let old = s.get("old").await.unwrap().expect("the old job survives");
-        assert_eq!((old.input_points, old.ran_with), (5, None));
-        let ran = RanWith {
-            stages: vec![Stage::Normals { k: 30 }],
-            models: vec![],
+    /// A lapsed lease re-queues the job; its old worker can no longer end it; re-queued jobs
+    /// do not count against the capacity.
+    pub async fn lapsed_leases_requeue_and_fence_the_old_worker(s: &dyn JobStore) {
+        s.insert(&job("x", None), 1).await.unwrap();
+        let x = s.claim_next(100, "dead", 50).await.unwrap().unwrap();
+        s.insert(&job("y", None), 1).await.unwrap();
+        assert_eq!(s.heartbeat("dead", 120, 50).await.unwrap().len(), 1);
+        assert_eq!(s.requeue_expired(160).await.unwrap(), 0, "lease renewed to 170");
+        assert_eq!(s.requeue_expired(171).await.unwrap(), 1);
+        assert!(
+            s.heartbeat("dead", 172, 50).await.unwrap().is_empty(),
+            "the lease is gone"
+        );
+        let stale = Ender::Worker {
+            owner: "dead",
+            attempt: x.attempts,
         };
-        assert!(s
-            .finish("old", JobState::Succeeded, None, Some(5), Some(&ran), 2)
+        assert!(!s
+            .finish("x", stale, JobState::Succeeded, None, Some(1), None, 173)
             .await
             .unwrap());
-        drop(s);
-        // Opening again applies nothing twice.
-        let s = SqliteStore::open(dir.path()).await.unwrap();
-        assert_eq!(s.get("old").await.unwrap().unwrap().ran_with, Some(ran));
+        // y (new) fills the capacity of 1; x is re-queued and does not count.
+        assert_eq!(s.count(JobState::Queued).await.unwrap(), 2);
+        assert!(matches!(
+            s.insert(&job("z", None), 1).await.unwrap(),
+            Insert::QueueFull(1)
+        ));
+        let again = s.claim_next(180, "alive", 50).await.unwrap().unwrap();
+        assert_eq!((again.id.as_str(), again.attempts), ("x", 2));
+        assert!(s.request_cancel("x").await.unwrap());
+        assert_eq!(
+            s.heartbeat("alive", 181, 50).await.unwrap(),
+            vec![Held {
+                id: "x".into(),
+                cancel_requested: true
+            }]
+        );
+        assert_eq!(s.release("alive").await.unwrap(), 1);
+        assert_eq!(s.count(JobState::Running).await.unwrap(), 0);
     }
 }

@@ -131,7 +131,9 @@ async fn execute(app: &Arc<App>, job: JobRecord) {
         result,
         ran_for: Some(started.elapsed()),
     };
-    lifecycle::finish(app, &job, end).await;
+    if !lifecycle::finish(app, &job, end, true).await {
+        tracing::warn!("the job's end was not recorded: it had ended, or its lease was lost");
+    }
     tracing::info!(
         state = state.as_str(),
         secs = started.elapsed().as_secs_f64(),
@@ -217,11 +219,29 @@ async fn forward_progress(
 ) {
     let mut last_write = Instant::now() - Duration::from_secs(1);
     while let Some((stage, f)) = rx.recv().await {
-        lifecycle::progress(&app, &id, attempt, &stage, f);
+        let ev = lifecycle::progress(&app, &id, attempt, &stage, f);
         if last_write.elapsed() >= Duration::from_millis(250) || f >= 1.0 {
             last_write = Instant::now();
-            lifecycle::record_progress(&app, &id, &stage, f).await;
+            lifecycle::record_progress(&app, &id, &stage, f, &ev).await;
         }
+    }
+}
+
+/// Renews this replica's leases three times per lease period, and re-queues lapsed ones.
+pub async fn heartbeat(app: Arc<App>) {
+    let every = (app.config.lease / 3).max(Duration::from_millis(100));
+    loop {
+        tokio::time::sleep(every).await;
+        lifecycle::keep_leases(&app).await;
+    }
+}
+
+/// Passes notes from the other replicas (queued jobs, job events) on, for as long as the
+/// store sends them.
+pub async fn listener(app: Arc<App>, mut notes: futures::stream::BoxStream<'static, super::store::Note>) {
+    use futures::StreamExt;
+    while let Some(note) = notes.next().await {
+        lifecycle::on_note(&app, note);
     }
 }
 
