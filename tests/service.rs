@@ -15,11 +15,37 @@ struct Server {
     url: String,
 }
 
+/// The job store the service tests run on: `CREASE_TEST_STORE=postgres` runs them all on
+/// PostgreSQL (a database per data dir, so a restarted server finds its jobs); `make test`
+/// runs both.
+fn store_args(dir: &Path) -> Vec<String> {
+    match std::env::var("CREASE_TEST_STORE").as_deref() {
+        Ok("postgres") => {
+            let name = format!(
+                "t_{}",
+                dir.to_string_lossy()
+                    .chars()
+                    .filter(char::is_ascii_alphanumeric)
+                    .collect::<String>()
+                    .to_lowercase()
+            );
+            let name = &name[name.len().saturating_sub(60)..];
+            vec![
+                "--store".into(),
+                common::pg::PgServer::shared().database(name),
+            ]
+        }
+        Ok("sqlite") | Err(_) => Vec::new(),
+        Ok(other) => panic!("CREASE_TEST_STORE={other}: use sqlite or postgres"),
+    }
+}
+
 impl Server {
     fn start(dir: &Path, args: &[&str], env: &[(&str, &str)]) -> Server {
         let mut cmd = Command::new(env!("CARGO_BIN_EXE_crease"));
         cmd.args(["serve", "--addr", "127.0.0.1:0", "--data-dir"])
             .arg(dir)
+            .args(store_args(dir))
             .args(args);
         cmd.env_remove("CREASE_TOKENS")
             .stdout(Stdio::piped())
@@ -1313,73 +1339,7 @@ async fn every_metric_the_dashboard_and_rules_query_is_exposed() {
     }
 }
 
-/// An S3-compatible server (moto, from the project's .venv) on a free loopback port.
-struct S3Server {
-    child: Child,
-    url: String,
-}
-
-impl S3Server {
-    fn start() -> S3Server {
-        let bin = Path::new(env!("CARGO_MANIFEST_DIR")).join(".venv/bin/moto_server");
-        assert!(
-            bin.exists(),
-            "{} is missing; `make test` installs it (moto[server] in PY_TOOLS)",
-            bin.display()
-        );
-        let port = std::net::TcpListener::bind("127.0.0.1:0")
-            .unwrap()
-            .local_addr()
-            .unwrap()
-            .port();
-        let child = Command::new(bin)
-            .args(["-H", "127.0.0.1", "-p", &port.to_string()])
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .expect("start moto_server");
-        // Dropping the server kills and reaps the child, on every path below.
-        let server = S3Server {
-            child,
-            url: format!("http://127.0.0.1:{port}"),
-        };
-        for _ in 0..200 {
-            if std::net::TcpStream::connect(("127.0.0.1", port)).is_ok() {
-                return server;
-            }
-            std::thread::sleep(Duration::from_millis(50));
-        }
-        panic!("moto_server did not start on {}", server.url);
-    }
-
-    fn env(&self) -> Vec<(&'static str, String)> {
-        vec![
-            ("AWS_ENDPOINT", self.url.clone()),
-            ("AWS_ALLOW_HTTP", "true".into()),
-            ("AWS_ACCESS_KEY_ID", "testing".into()),
-            ("AWS_SECRET_ACCESS_KEY", "testing".into()),
-            ("AWS_REGION", "us-east-1".into()),
-        ]
-    }
-
-    async fn keys(&self, bucket: &str) -> String {
-        client()
-            .get(format!("{}/{bucket}?list-type=2", self.url))
-            .send()
-            .await
-            .unwrap()
-            .text()
-            .await
-            .unwrap()
-    }
-}
-
-impl Drop for S3Server {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
+use common::s3::S3Server;
 
 #[tokio::test]
 async fn blobs_live_in_an_s3_bucket_with_multipart_uploads_and_a_missing_bucket_fails_at_start() {

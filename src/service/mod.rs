@@ -110,6 +110,7 @@ pub async fn serve(config: Config) -> Result<(), ServeError> {
         metrics: metrics::Metrics::new(config.queue_capacity, config.workers)?,
         wake: Notify::new(),
         running: Mutex::new(HashMap::new()),
+        shutdown: tokio_util::sync::CancellationToken::new(),
         config: config.clone(),
     });
     jobs::lifecycle::requeue_at_start(&app).await?;
@@ -132,8 +133,12 @@ pub async fn serve(config: Config) -> Result<(), ServeError> {
     println!("crease listening on http://{local}");
     tracing::info!(%local, workers = config.workers, replica = %config.replica, "serving");
     let router = http::api::router(app.clone());
+    let stopping = app.shutdown.clone();
     let served = axum::serve(listener, router.into_make_service())
-        .with_graceful_shutdown(shutdown_signal())
+        .with_graceful_shutdown(async move {
+            shutdown_signal().await;
+            stopping.cancel();
+        })
         .await
         .map_err(ServeError::Server);
     jobs::lifecycle::stop(&app).await;

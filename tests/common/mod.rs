@@ -1,6 +1,9 @@
 //! Fixtures shared by the integration tests: scanner files made with the format crates.
 #![allow(dead_code)]
 
+pub mod pg;
+pub mod s3;
+
 use std::path::Path;
 
 /// Writes `n` points of a lidar-like tile (UTM coordinates, 1 mm grid, RGB) as LAS/LAZ.

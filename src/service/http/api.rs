@@ -734,8 +734,11 @@ async fn job_events(
                 }
             }
         });
+        // A stopping replica ends the stream; the client resumes elsewhere with Last-Event-ID.
+        let stopping = app.shutdown.clone().cancelled_owned();
         futures::stream::iter(first.into_iter().map(Ok))
             .chain(live)
+            .take_until(stopping)
             .boxed()
     };
     Ok(Sse::new(stream).keep_alive(KeepAlive::new().interval(std::time::Duration::from_secs(15))))

@@ -7,7 +7,7 @@ use std::sync::Mutex;
 use serde_json::{json, Value};
 use tokio::sync::broadcast;
 
-use super::store::{JobFailure, JobState};
+use super::job::{JobFailure, JobState};
 
 /// What happened to a job, as its SSE subscribers see it.
 #[derive(Debug, Clone, PartialEq)]

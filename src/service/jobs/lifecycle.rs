@@ -98,6 +98,13 @@ pub async fn keep_leases(app: &App) {
 /// At shutdown: stops local runs and hands their jobs back to the queue at once, so another
 /// replica (or the next start) runs them without waiting for the lease to lapse.
 pub async fn stop(app: &App) {
+    app.shutdown.cancel();
+    // Released first: the cancelled runs then find their lease gone and record no end.
+    match app.store.release(&app.config.replica).await {
+        Ok(0) => {}
+        Ok(n) => tracing::info!(requeued = n, "handed running jobs back to the queue"),
+        Err(e) => tracing::warn!(error = %e, "cannot hand running jobs back; their leases will lapse"),
+    }
     for p in app
         .running
         .lock()
@@ -105,11 +112,6 @@ pub async fn stop(app: &App) {
         .values()
     {
         p.cancel();
-    }
-    match app.store.release(&app.config.replica).await {
-        Ok(0) => {}
-        Ok(n) => tracing::info!(requeued = n, "handed running jobs back to the queue"),
-        Err(e) => tracing::warn!(error = %e, "cannot hand running jobs back; their leases will lapse"),
     }
 }
 

@@ -4,6 +4,7 @@
 pub mod blob;
 pub mod events;
 pub mod intake;
+pub mod job;
 pub mod lifecycle;
 pub mod metrics;
 pub mod object_blobs;
@@ -77,6 +78,9 @@ pub struct App {
     pub wake: Notify,
     /// Cancellation handles of running jobs.
     pub running: Mutex<HashMap<String, Progress>>,
+    /// Cancelled when the service begins to stop: workers stop claiming, event streams end
+    /// (clients resume on another replica with Last-Event-ID).
+    pub shutdown: tokio_util::sync::CancellationToken,
 }
 
 /// Milliseconds since the Unix epoch.

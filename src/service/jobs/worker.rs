@@ -16,7 +16,7 @@ use crate::pipeline::{self, PipelineError};
 
 /// Worker loop `n`: claim, run, repeat; sleeps until woken or for one second when idle.
 pub async fn run(app: Arc<App>, n: usize) {
-    loop {
+    while !app.shutdown.is_cancelled() {
         match lifecycle::claim(&app).await {
             Ok(Some(job)) => {
                 let span = tracing::info_span!("job", id = %job.id, worker = n);
@@ -24,7 +24,11 @@ pub async fn run(app: Arc<App>, n: usize) {
                 lifecycle::release(&app);
             }
             Ok(None) => {
-                let _ = tokio::time::timeout(Duration::from_secs(1), app.wake.notified()).await;
+                tokio::select! {
+                    _ = tokio::time::sleep(Duration::from_secs(1)) => {}
+                    _ = app.wake.notified() => {}
+                    _ = app.shutdown.cancelled() => {}
+                }
             }
             Err(e) => {
                 tracing::error!(error = %e, "cannot claim a job");
