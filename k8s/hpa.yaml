@@ -1,5 +1,5 @@
 # Scales on CPU. With the embedded SQLite store the ceiling is one replica (the volume is
-# ReadWriteOnce); raise maxReplicas once the shared PostgreSQL/S3 backends are deployed.
+# ReadWriteOnce); k8s/scaled/ is the set-up for many replicas on PostgreSQL and S3.
 apiVersion: autoscaling/v2
 kind: HorizontalPodAutoscaler
 metadata:

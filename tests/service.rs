@@ -45,7 +45,11 @@ impl Server {
         let mut cmd = Command::new(env!("CARGO_BIN_EXE_crease"));
         cmd.args(["serve", "--addr", "127.0.0.1:0", "--data-dir"])
             .arg(dir)
-            .args(store_args(dir))
+            .args(if args.contains(&"--store") {
+                Vec::new()
+            } else {
+                store_args(dir)
+            })
             .args(args);
         cmd.env_remove("CREASE_TOKENS")
             .stdout(Stdio::piped())
@@ -1421,4 +1425,67 @@ async fn blobs_live_in_an_s3_bucket_with_multipart_uploads_and_a_missing_bucket_
     assert!(!o.status.success());
     assert!(err.contains("no-such-bucket"), "{err}");
     assert_eq!(err.trim().lines().count(), 1, "{err}");
+}
+
+/// `crease serve` with `args` that must fail before serving: its stderr.
+fn serve_fails(dir: &Path, args: &[&str]) -> String {
+    let o = Command::new(env!("CARGO_BIN_EXE_crease"))
+        .args(["serve", "--addr", "127.0.0.1:0", "--data-dir"])
+        .arg(dir)
+        .args(args)
+        .output()
+        .unwrap();
+    assert!(!o.status.success(), "{args:?} started");
+    let err = String::from_utf8_lossy(&o.stderr).trim().to_string();
+    assert_eq!(err.lines().count(), 1, "one line: {err}");
+    err
+}
+
+#[tokio::test]
+async fn a_lost_database_turns_readyz_503_and_bad_store_urls_fail_at_start() {
+    let pg = common::pg::PgServer::shared();
+    let url = pg.database("readyz");
+    let (_d, dir) = tmp();
+    let s = Server::start(&dir.join("a"), &["--workers", "1", "--store", &url], &[]);
+    let ready = || async {
+        client()
+            .get(format!("{}/readyz", s.url))
+            .send()
+            .await
+            .unwrap()
+            .status()
+    };
+    assert_eq!(ready().await, 200);
+    // The database refuses connections and drops the open ones.
+    pg.psql("postgres", "ALTER DATABASE readyz ALLOW_CONNECTIONS false")
+        .unwrap();
+    pg.psql(
+        "postgres",
+        "SELECT pg_terminate_backend(pid) FROM pg_stat_activity WHERE datname = 'readyz'",
+    )
+    .unwrap();
+    assert_eq!(ready().await, 503, "database gone");
+    pg.psql("postgres", "ALTER DATABASE readyz ALLOW_CONNECTIONS true")
+        .unwrap();
+    let t = Instant::now();
+    while ready().await != 200 {
+        assert!(t.elapsed() < Duration::from_secs(20), "no recovery");
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    // Jobs run again once the database is back.
+    let id = submit_ok(&s, "pipeline=normals", cloud(2_000)).await;
+    assert_eq!(
+        wait_state(&s, &id, &["succeeded", "failed"], 60).await["state"],
+        "succeeded"
+    );
+    drop(s);
+
+    let nobody = common::pg::PgServer::unreachable_url();
+    let err = serve_fails(&dir.join("b"), &["--store", &nobody]);
+    assert!(err.contains("cannot connect to postgres://crease@127.0.0.1"), "{err}");
+    let wrong_user = url.replace("crease@", "nosuchuser:pw@");
+    let err = serve_fails(&dir.join("c"), &["--store", &wrong_user]);
+    assert!(err.contains("nosuchuser:***@") && !err.contains(":pw@"), "{err}");
+    let err = serve_fails(&dir.join("d"), &["--store", "mysql://x/y"]);
+    assert!(err.contains("use sqlite://PATH or postgres://"), "{err}");
 }
