@@ -144,7 +144,11 @@ async fn ready(url: &str) {
 
 /// Follows `job`'s events across replicas: on a cut stream it reconnects to the next replica
 /// with Last-Event-ID. Returns the (id, kind, data) seen, ending with `done`.
-async fn follow(urls: Arc<Mutex<Vec<String>>>, job: String, log: Arc<Mutex<Vec<(u64, String, Value)>>>) {
+async fn follow(
+    urls: Arc<Mutex<Vec<String>>>,
+    job: String,
+    log: Arc<Mutex<Vec<(u64, String, Value)>>>,
+) {
     let mut last: Option<u64> = None;
     for attempt in 0.. {
         assert!(attempt < 50, "too many reconnects");
@@ -245,7 +249,10 @@ async fn three_replicas_survive_a_kill_9_and_a_rolling_restart_and_end_each_job_
         if let Some((id, o)) = rows.split_once(' ') {
             break (id.to_string(), o.to_string());
         }
-        assert!(t.elapsed() < Duration::from_secs(60), "no job ran on r1 or r2");
+        assert!(
+            t.elapsed() < Duration::from_secs(60),
+            "no job ran on r1 or r2"
+        );
         tokio::time::sleep(Duration::from_millis(20)).await;
     };
     let seen = Arc::new(Mutex::new(Vec::new()));
@@ -271,10 +278,10 @@ async fn three_replicas_survive_a_kill_9_and_a_rolling_restart_and_end_each_job_
     ready(&replicas[k].url).await;
     urls.lock().unwrap()[k] = replicas[k].url.clone();
     // A rolling restart of all three, while jobs run.
-    for i in 0..3 {
-        replicas[i].restart();
-        ready(&replicas[i].url).await;
-        urls.lock().unwrap()[i] = replicas[i].url.clone();
+    for (i, r) in replicas.iter_mut().enumerate() {
+        r.restart();
+        ready(&r.url).await;
+        urls.lock().unwrap()[i] = r.url.clone();
         *r0_only.lock().unwrap() = urls.lock().unwrap().clone();
     }
 

@@ -1482,10 +1482,16 @@ async fn a_lost_database_turns_readyz_503_and_bad_store_urls_fail_at_start() {
 
     let nobody = common::pg::PgServer::unreachable_url();
     let err = serve_fails(&dir.join("b"), &["--store", &nobody]);
-    assert!(err.contains("cannot connect to postgres://crease@127.0.0.1"), "{err}");
+    assert!(
+        err.contains("cannot connect to postgres://crease@127.0.0.1"),
+        "{err}"
+    );
     let wrong_user = url.replace("crease@", "nosuchuser:pw@");
     let err = serve_fails(&dir.join("c"), &["--store", &wrong_user]);
-    assert!(err.contains("nosuchuser:***@") && !err.contains(":pw@"), "{err}");
+    assert!(
+        err.contains("nosuchuser:***@") && !err.contains(":pw@"),
+        "{err}"
+    );
     let err = serve_fails(&dir.join("d"), &["--store", "mysql://x/y"]);
     assert!(err.contains("use sqlite://PATH or postgres://"), "{err}");
 }

@@ -13,6 +13,8 @@ use std::time::{Duration, Instant};
 
 /// A running test cluster.
 pub struct PgServer {
+    /// The watchdog shell; it outlives this handle on purpose (see the module docs).
+    _watchdog: std::process::Child,
     bin: PathBuf,
     port: u16,
     dir: PathBuf,
@@ -105,12 +107,17 @@ impl PgServer {
              while [ -d /proc/{me} ] && kill -0 $pg 2>/dev/null; do sleep 0.5; done; \
              kill -INT $pg 2>/dev/null; wait $pg; rm -rf '{d}'"
         );
-        sh(&script)
+        let watchdog = sh(&script)
             .stdout(Stdio::null())
             .stderr(Stdio::null())
             .spawn()
             .expect("start postgres");
-        let server = PgServer { bin, port, dir };
+        let server = PgServer {
+            _watchdog: watchdog,
+            bin,
+            port,
+            dir,
+        };
         let t = Instant::now();
         while t.elapsed() < Duration::from_secs(30) {
             if server.psql("postgres", "SELECT 1").is_ok() {

@@ -87,4 +87,3 @@ impl Drop for S3Server {
         let _ = self.child.wait();
     }
 }
-

@@ -103,7 +103,9 @@ pub async fn stop(app: &App) {
     match app.store.release(&app.config.replica).await {
         Ok(0) => {}
         Ok(n) => tracing::info!(requeued = n, "handed running jobs back to the queue"),
-        Err(e) => tracing::warn!(error = %e, "cannot hand running jobs back; their leases will lapse"),
+        Err(e) => {
+            tracing::warn!(error = %e, "cannot hand running jobs back; their leases will lapse")
+        }
     }
     for p in app
         .running

@@ -179,7 +179,9 @@ pub async fn open(
     replica: &str,
 ) -> Result<Arc<dyn JobStore>, StoreError> {
     match url {
-        None => Ok(Arc::new(SqliteStore::open(&data_dir.join("jobs.sqlite")).await?)),
+        None => Ok(Arc::new(
+            SqliteStore::open(&data_dir.join("jobs.sqlite")).await?,
+        )),
         Some(u) if u.starts_with("sqlite://") => {
             let path = Path::new(&u["sqlite://".len()..]);
             let file = if path.is_dir() || path.extension().is_none() {
@@ -335,7 +337,11 @@ pub(crate) mod contract {
         let x = s.claim_next(100, "dead", 50).await.unwrap().unwrap();
         s.insert(&job("y", None), 1).await.unwrap();
         assert_eq!(s.heartbeat("dead", 120, 50).await.unwrap().len(), 1);
-        assert_eq!(s.requeue_expired(160).await.unwrap(), 0, "lease renewed to 170");
+        assert_eq!(
+            s.requeue_expired(160).await.unwrap(),
+            0,
+            "lease renewed to 170"
+        );
         assert_eq!(s.requeue_expired(171).await.unwrap(), 1);
         assert!(
             s.heartbeat("dead", 172, 50).await.unwrap().is_empty(),

@@ -242,7 +242,10 @@ pub async fn heartbeat(app: Arc<App>) {
 
 /// Passes notes from the other replicas (queued jobs, job events) on, for as long as the
 /// store sends them.
-pub async fn listener(app: Arc<App>, mut notes: futures::stream::BoxStream<'static, super::store::Note>) {
+pub async fn listener(
+    app: Arc<App>,
+    mut notes: futures::stream::BoxStream<'static, super::store::Note>,
+) {
     use futures::StreamExt;
     while let Some(note) = notes.next().await {
         lifecycle::on_note(&app, note);

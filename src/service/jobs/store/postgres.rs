@@ -62,20 +62,14 @@ impl PgStore {
         sqlx::migrate!("./migrations/postgres")
             .run(&pool)
             .await
-            .map_err(|e| {
-                StoreError::Open(format!("migrating {}: {e}", redacted(url)))
-            })?;
+            .map_err(|e| StoreError::Open(format!("migrating {}: {e}", redacted(url))))?;
         Ok(Self {
             pool,
             replica: replica.to_string(),
         })
     }
 
-    async fn notify(
-        &self,
-        tx: &mut sqlx::PgConnection,
-        payload: &Value,
-    ) -> Result<(), StoreError> {
+    async fn notify(&self, tx: &mut sqlx::PgConnection, payload: &Value) -> Result<(), StoreError> {
         sqlx::query("SELECT pg_notify($1, $2)")
             .bind(CHANNEL)
             .bind(payload.to_string())
@@ -92,12 +86,13 @@ impl PgStore {
     }
 
     async fn fetch_event(&self, job: &str, id: u64) -> Option<Event> {
-        let row = sqlx::query("SELECT kind, data FROM job_events WHERE job_id = $1 AND event_id = $2")
-            .bind(job)
-            .bind(id as i64)
-            .fetch_optional(&self.pool)
-            .await
-            .ok()??;
+        let row =
+            sqlx::query("SELECT kind, data FROM job_events WHERE job_id = $1 AND event_id = $2")
+                .bind(job)
+                .bind(id as i64)
+                .fetch_optional(&self.pool)
+                .await
+                .ok()??;
         event_of(id, row.try_get("kind").ok()?, row.try_get("data").ok()?)
     }
 }
@@ -299,12 +294,14 @@ impl JobStore for PgStore {
     }
 
     async fn set_progress(&self, id: &str, stage: &str, progress: f32) -> Result<(), StoreError> {
-        sqlx::query("UPDATE jobs SET stage = $1, progress = $2 WHERE id = $3 AND state = 'running'")
-            .bind(stage)
-            .bind(progress as f64)
-            .bind(id)
-            .execute(&self.pool)
-            .await?;
+        sqlx::query(
+            "UPDATE jobs SET stage = $1, progress = $2 WHERE id = $3 AND state = 'running'",
+        )
+        .bind(stage)
+        .bind(progress as f64)
+        .bind(id)
+        .execute(&self.pool)
+        .await?;
         Ok(())
     }
 
@@ -493,9 +490,13 @@ mod tests {
     #[tokio::test]
     async fn the_store_contract_holds() {
         let pg = PgServer::shared();
-        let s = PgStore::open(&pg.database("contract_a"), "r").await.unwrap();
+        let s = PgStore::open(&pg.database("contract_a"), "r")
+            .await
+            .unwrap();
         contract::claims_in_order_once(&s).await;
-        let s = PgStore::open(&pg.database("contract_b"), "r").await.unwrap();
+        let s = PgStore::open(&pg.database("contract_b"), "r")
+            .await
+            .unwrap();
         contract::lapsed_leases_requeue_and_fence_the_old_worker(&s).await;
     }
 
@@ -579,7 +580,11 @@ mod tests {
             ),
             _ => unreachable!(),
         }
-        let replay = a.events_after("e", Some(running.id)).await.unwrap().unwrap();
+        let replay = a
+            .events_after("e", Some(running.id))
+            .await
+            .unwrap()
+            .unwrap();
         assert_eq!(replay.len(), 1);
         assert_eq!((replay[0].id, replay[0].kind), (done.id, "done"));
         // Notes a replica sent itself are not echoed back.
@@ -600,7 +605,10 @@ mod tests {
             Err(e) => e.to_string(),
             Ok(_) => panic!("opened a store where nothing listens"),
         };
-        assert!(e.contains("cannot connect to postgres://crease:***@127.0.0.1"), "{e}");
+        assert!(
+            e.contains("cannot connect to postgres://crease:***@127.0.0.1"),
+            "{e}"
+        );
         assert!(!e.contains("secret") && !e.contains('\n'), "{e}");
     }
 }

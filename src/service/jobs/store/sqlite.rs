@@ -10,7 +10,10 @@ use sqlx::sqlite::{
 };
 use sqlx::Row;
 
-use super::{cols, decode, to_json, Ender, Held, Insert, JobFailure, JobRecord, JobState, JobStore, StoreError};
+use super::{
+    cols, decode, to_json, Ender, Held, Insert, JobFailure, JobRecord, JobState, JobStore,
+    StoreError,
+};
 use crate::pipeline::RanWith;
 
 /// The embedded SQLite job store.
@@ -228,12 +231,11 @@ impl JobStore for SqliteStore {
     }
 
     async fn request_cancel(&self, id: &str) -> Result<bool, StoreError> {
-        let r = sqlx::query(
-            "UPDATE jobs SET cancel_requested = 1 WHERE id = ? AND state = 'running'",
-        )
-        .bind(id)
-        .execute(&self.pool)
-        .await?;
+        let r =
+            sqlx::query("UPDATE jobs SET cancel_requested = 1 WHERE id = ? AND state = 'running'")
+                .bind(id)
+                .execute(&self.pool)
+                .await?;
         Ok(r.rows_affected() > 0)
     }
 
@@ -349,9 +351,13 @@ mod tests {
     #[tokio::test]
     async fn the_store_contract_holds() {
         let dir = tempfile::tempdir().unwrap();
-        let s = SqliteStore::open(&dir.path().join("a.sqlite")).await.unwrap();
+        let s = SqliteStore::open(&dir.path().join("a.sqlite"))
+            .await
+            .unwrap();
         contract::claims_in_order_once(&s).await;
-        let s = SqliteStore::open(&dir.path().join("b.sqlite")).await.unwrap();
+        let s = SqliteStore::open(&dir.path().join("b.sqlite"))
+            .await
+            .unwrap();
         contract::lapsed_leases_requeue_and_fence_the_old_worker(&s).await;
     }
 
@@ -396,7 +402,15 @@ mod tests {
             models: vec![],
         };
         assert!(s
-            .finish("old", Ender::Queued, JobState::Succeeded, None, Some(5), Some(&ran), 2)
+            .finish(
+                "old",
+                Ender::Queued,
+                JobState::Succeeded,
+                None,
+                Some(5),
+                Some(&ran),
+                2
+            )
             .await
             .unwrap());
         drop(s);
