@@ -28,6 +28,16 @@ struct Replica {
 
 impl Replica {
     fn start(name: &str, dir: &Path, store: &str, env: Vec<(&'static str, String)>) -> Replica {
+        Replica::with_workers(name, dir, store, env, 1)
+    }
+
+    fn with_workers(
+        name: &str,
+        dir: &Path,
+        store: &str,
+        env: Vec<(&'static str, String)>,
+        workers: usize,
+    ) -> Replica {
         let args = vec![
             "serve".into(),
             "--addr".into(),
@@ -39,7 +49,7 @@ impl Replica {
             "--blobs".into(),
             "s3://farm/jobs".into(),
             "--workers".into(),
-            "1".into(),
+            workers.to_string(),
             "--replica-id".into(),
             name.into(),
             "--lease-secs".into(),
@@ -198,6 +208,77 @@ async fn follow(
     }
 }
 
+fn sphere(n: usize) -> Vec<u8> {
+    let c = sample_uniform(&shapes::icosphere(1.0, 4), n, 7);
+    crease::io::ply::to_bytes(
+        &crease::core::cloud::PointCloud::from_positions(c.positions),
+        false,
+    )
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn an_api_only_replica_streams_and_cancels_a_job_another_replica_runs() {
+    let pg = PgServer::shared();
+    let store = pg.database("api_only");
+    let s3 = S3Server::start();
+    s3.create_bucket("farm").await;
+    let tmp = tempfile::tempdir().unwrap();
+    let api = Replica::with_workers("api", tmp.path(), &store, s3.env(), 0);
+    let worker = Replica::with_workers("worker", tmp.path(), &store, s3.env(), 1);
+    ready(&api.url).await;
+    ready(&worker.url).await;
+    let r = client()
+        .post(format!("{}/v1/jobs?pipeline=smooth", api.url))
+        .header("content-type", "application/ply")
+        .body(sphere(30_000))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 202);
+    let id = r.json::<Value>().await.unwrap()["id"]
+        .as_str()
+        .unwrap()
+        .to_string();
+    // The api replica has no workers, so every progress event it streams came from the other.
+    let seen = Arc::new(Mutex::new(Vec::new()));
+    let urls = Arc::new(Mutex::new(vec![api.url.clone()]));
+    let follower = tokio::spawn(follow(urls, id.clone(), seen.clone()));
+    let t = Instant::now();
+    while !seen.lock().unwrap().iter().any(|(_, k, _)| k == "progress") {
+        assert!(
+            t.elapsed() < Duration::from_secs(60),
+            "no progress via the api replica"
+        );
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    let r = client()
+        .delete(format!("{}/v1/jobs/{id}", api.url))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 202, "cancel requested");
+    // The worker replica sees the request at its next heartbeat (every lease/3 = 1 s).
+    tokio::time::timeout(Duration::from_secs(30), follower)
+        .await
+        .expect("the stream ends with done")
+        .unwrap();
+    let seen = seen.lock().unwrap();
+    let (_, kind, data) = seen.last().unwrap();
+    assert_eq!(
+        (kind.as_str(), &data["state"]),
+        ("done", &Value::from("cancelled"))
+    );
+    let j: Value = client()
+        .get(format!("{}/v1/jobs/{id}", worker.url))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(j["state"], "cancelled", "{j}");
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn three_replicas_survive_a_kill_9_and_a_rolling_restart_and_end_each_job_once() {
     let pg = PgServer::shared();
@@ -217,11 +298,7 @@ async fn three_replicas_survive_a_kill_9_and_a_rolling_restart_and_end_each_job_
     ));
 
     // 30 jobs, round-robin over the replicas.
-    let c = sample_uniform(&shapes::icosphere(1.0, 4), 6_000, 7);
-    let body = crease::io::ply::to_bytes(
-        &crease::core::cloud::PointCloud::from_positions(c.positions),
-        false,
-    );
+    let body = sphere(6_000);
     let mut ids = Vec::new();
     for i in 0..30 {
         let r = client()

@@ -373,5 +373,14 @@ pub(crate) mod contract {
         );
         assert_eq!(s.release("alive").await.unwrap(), 1);
         assert_eq!(s.count(JobState::Running).await.unwrap(), 0);
+        // A cancel asked for before the job went back to the queue still holds for its next run.
+        s.claim_next(190, "next", 50).await.unwrap().unwrap();
+        assert_eq!(
+            s.heartbeat("next", 191, 50).await.unwrap(),
+            vec![Held {
+                id: "x".into(),
+                cancel_requested: true
+            }]
+        );
     }
 }

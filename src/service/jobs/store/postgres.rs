@@ -243,7 +243,7 @@ impl JobStore for PgStore {
         // SKIP LOCKED: workers on every replica claim different jobs without waiting.
         let q = concat!(
             "UPDATE jobs SET state = 'running', started_ms = $1, attempts = attempts + 1, progress = 0, ",
-            "lease_owner = $2, lease_until = $1 + $3, cancel_requested = FALSE ",
+            "lease_owner = $2, lease_until = $1 + $3 ",
             "WHERE seq = (SELECT seq FROM jobs WHERE state = 'queued' ORDER BY seq LIMIT 1 FOR UPDATE SKIP LOCKED) ",
             "RETURNING ",
             cols!()
@@ -535,6 +535,18 @@ mod tests {
         ids.sort();
         ids.dedup();
         assert_eq!((n, ids.len()), (10, 10), "each job claimed exactly once");
+        // One idempotency key sent to both replicas at once makes one job.
+        let (ja, jb) = (job("k-a", Some("same")), job("k-b", Some("same")));
+        let (x, y) = tokio::join!(a.insert(&ja, 100), b.insert(&jb, 100));
+        let mut kinds = [x.unwrap(), y.unwrap()].map(|r| match r {
+            Insert::New(j) => ("new", j.id),
+            Insert::Existing(j) => ("existing", j.id),
+            Insert::QueueFull(_) => ("full", String::new()),
+        });
+        kinds.sort();
+        assert_eq!(kinds[0].0, "existing");
+        assert_eq!(kinds[1].0, "new");
+        assert_eq!(kinds[0].1, kinds[1].1, "both answers name the same job");
     }
 
     #[tokio::test]

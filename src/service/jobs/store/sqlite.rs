@@ -190,7 +190,7 @@ impl JobStore for SqliteStore {
         // One statement, so two workers never claim the same job.
         let q = concat!(
             "UPDATE jobs SET state = 'running', started_ms = ?1, attempts = attempts + 1, progress = 0, ",
-            "lease_owner = ?2, lease_until = ?1 + ?3, cancel_requested = 0 ",
+            "lease_owner = ?2, lease_until = ?1 + ?3 ",
             "WHERE seq = (SELECT seq FROM jobs WHERE state = 'queued' ORDER BY seq LIMIT 1) AND state = 'queued' ",
             "RETURNING ",
             cols!()
