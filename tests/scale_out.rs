@@ -262,8 +262,7 @@ async fn an_api_only_replica_streams_and_cancels_a_job_another_replica_runs() {
         .await
         .expect("the stream ends with done")
         .unwrap();
-    let seen = seen.lock().unwrap();
-    let (_, kind, data) = seen.last().unwrap();
+    let (_, kind, data) = seen.lock().unwrap().last().cloned().unwrap();
     assert_eq!(
         (kind.as_str(), &data["state"]),
         ("done", &Value::from("cancelled"))
