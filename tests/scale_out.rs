@@ -434,3 +434,44 @@ async fn three_replicas_survive_a_kill_9_and_a_rolling_restart_and_end_each_job_
         "event ids increase: {ev_ids:?}"
     );
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn regression_a_lost_done_notification_still_ends_the_stream() {
+    let pg = PgServer::shared();
+    let store = pg.database("lost_done");
+    let s3 = S3Server::start();
+    s3.create_bucket("farm").await;
+    let tmp = tempfile::tempdir().unwrap();
+    let api = Replica::with_workers("api", tmp.path(), &store, s3.env(), 0);
+    ready(&api.url).await;
+    let r = client()
+        .post(format!("{}/v1/jobs?pipeline=normals", api.url))
+        .header("content-type", "application/ply")
+        .body(sphere(1_000))
+        .send()
+        .await
+        .unwrap();
+    let id = r.json::<Value>().await.unwrap()["id"]
+        .as_str()
+        .unwrap()
+        .to_string();
+    let seen = Arc::new(Mutex::new(Vec::new()));
+    let urls = Arc::new(Mutex::new(vec![api.url.clone()]));
+    let follower = tokio::spawn(follow(urls, id.clone(), seen.clone()));
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    // The job ends with no NOTIFY at all, as when a listener was reconnecting.
+    pg.psql(
+        "lost_done",
+        &format!("UPDATE jobs SET state = 'failed', error_code = 'x', error_message = 'y', finished_ms = 1 WHERE id = '{id}'"),
+    )
+    .unwrap();
+    tokio::time::timeout(Duration::from_secs(20), follower)
+        .await
+        .expect("the stream ends from the job row")
+        .unwrap();
+    let (_, kind, data) = seen.lock().unwrap().last().cloned().unwrap();
+    assert_eq!(
+        (kind.as_str(), &data["state"]),
+        ("done", &Value::from("failed"))
+    );
+}

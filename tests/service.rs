@@ -1495,3 +1495,43 @@ async fn a_lost_database_turns_readyz_503_and_bad_store_urls_fail_at_start() {
     let err = serve_fails(&dir.join("d"), &["--store", "mysql://x/y"]);
     assert!(err.contains("use sqlite://PATH or postgres://"), "{err}");
 }
+
+#[tokio::test]
+async fn file_blobs_go_through_object_store_in_the_data_dir_layout_and_survive_a_restart() {
+    let (_d, dir) = tmp();
+    let blobs = dir.join("shared");
+    let url = format!("file://{}", blobs.display());
+    let args = ["--workers", "1", "--blobs", url.as_str()];
+    let s = Server::start(&dir.join("data"), &args, &[]);
+    let id = submit_ok(&s, "pipeline=normals", cloud(3_000)).await;
+    let j = wait_state(&s, &id, &["succeeded", "failed"], 60).await;
+    assert_eq!(j["state"], "succeeded", "{j}");
+    for kind in ["inputs", "results"] {
+        let f = blobs.join(format!("blobs/{kind}/{id}.ply"));
+        assert!(f.is_file(), "{} is missing", f.display());
+    }
+    assert!(!dir.join("data/blobs").exists(), "blobs live under file://");
+    let before = result_bytes(&s, &id, "ply").await;
+    s.kill9();
+    let s = Server::start(&dir.join("data"), &args, &[]);
+    assert_eq!(
+        result_bytes(&s, &id, "ply").await,
+        before,
+        "the result survives"
+    );
+    // A big input goes up in parts and comes back whole as the job's input.
+    let big_id = submit_ok(&s, "pipeline=normals", cloud(800_000)).await;
+    let big = blobs.join(format!("blobs/inputs/{big_id}.ply"));
+    assert!(big.metadata().unwrap().len() > 9 << 20);
+    assert_eq!(
+        ply::parse(&std::fs::read(&big).unwrap())
+            .unwrap()
+            .cloud
+            .len(),
+        800_000
+    );
+    let _ = client()
+        .delete(format!("{}/v1/jobs/{big_id}", s.url))
+        .send()
+        .await;
+}

@@ -84,7 +84,10 @@ async fn open_blobs(config: &Config) -> Result<Arc<dyn blob::BlobStore>, ServeEr
     };
     let blobs: Arc<dyn blob::BlobStore> = match config.blobs.as_deref() {
         None => Arc::new(local(&config.data_dir)?),
-        Some(u) if u.starts_with("file://") => Arc::new(local(std::path::Path::new(&u[7..]))?),
+        Some(u) if u.starts_with("file://") => Arc::new(object_blobs::ObjectBlobs::open_local(
+            std::path::Path::new(&u["file://".len()..]),
+            config.data_dir.join("staging"),
+        )?),
         Some(u) => Arc::new(object_blobs::ObjectBlobs::open(
             u,
             config.data_dir.join("staging"),

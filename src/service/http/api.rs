@@ -650,6 +650,9 @@ async fn get_preview(
         .into_response())
 }
 
+/// How long a live event stream waits for an event before it re-reads the job's row.
+const DONE_CHECK: std::time::Duration = std::time::Duration::from_secs(5);
+
 fn sse(e: &Event) -> SseEvent {
     SseEvent::default()
         .id(e.id.to_string())
@@ -717,20 +720,34 @@ async fn job_events(
                     .data(snapshot.to_string()),
             );
         }
-        // Ends right after `done`, without waiting for another event.
-        let live = futures::stream::unfold((rx, false), move |(mut rx, finished)| async move {
+        // Ends right after `done`, without waiting for another event. While no event comes,
+        // the job row is re-read every few seconds, so a `done` whose notification was lost
+        // (another replica ran the job while this one's listener reconnected) still ends it.
+        let state = (rx, false, app.clone(), job.id.clone());
+        let live = futures::stream::unfold(state, move |(mut rx, finished, app, id)| async move {
             if finished {
                 return None;
             }
             loop {
-                match rx.recv().await {
-                    Ok(e) if e.id <= seen => continue,
-                    Ok(e) => {
-                        let last = e.kind == "done";
-                        return Some((Ok(sse(&e)), (rx, last)));
+                tokio::select! {
+                    r = rx.recv() => match r {
+                        Ok(e) if e.id <= seen => continue,
+                        Ok(e) => {
+                            let last = e.kind == "done";
+                            return Some((Ok(sse(&e)), (rx, last, app, id)));
+                        }
+                        Err(tokio::sync::broadcast::error::RecvError::Lagged(_)) => continue,
+                        Err(_) => return None,
+                    },
+                    _ = tokio::time::sleep(DONE_CHECK) => {
+                        if let Ok(j) = find(&app, &id).await {
+                            if j.state.is_final() {
+                                let done = JobEvent::Done { state: j.state, error: j.error };
+                                let ev = SseEvent::default().event("done").data(done.data().to_string());
+                                return Some((Ok(ev), (rx, true, app, id)));
+                            }
+                        }
                     }
-                    Err(tokio::sync::broadcast::error::RecvError::Lagged(_)) => continue,
-                    Err(_) => return None,
                 }
             }
         });

@@ -1,13 +1,15 @@
-//! The blob store on an S3-compatible bucket through `object_store` (`--blobs s3://BUCKET/PREFIX`;
-//! endpoint, region and credentials from the usual `AWS_*` variables). Uploads above 8 MiB go
-//! up as multipart uploads; an object is complete (readable) only once its upload finished, so
-//! a job row never points at half a blob.
+//! The blob store through `object_store`: an S3-compatible bucket (`--blobs s3://BUCKET/PREFIX`;
+//! endpoint, region and credentials from the usual `AWS_*` variables) or a local folder
+//! (`--blobs file://DIR`, the data dir's layout, with fsync). Uploads above 8 MiB go up as
+//! multipart uploads; an object is complete (readable) only once its upload finished, so a job
+//! row never points at half a blob.
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use async_trait::async_trait;
 use object_store::aws::AmazonS3Builder;
+use object_store::local::LocalFileSystem;
 use object_store::path::Path as ObjectPath;
 use object_store::{ObjectStore, ObjectStoreExt, PutPayload, WriteMultipart};
 use tokio::io::AsyncReadExt;
@@ -17,7 +19,8 @@ use super::blob::{BlobError, BlobKey, BlobStore, ByteStream};
 /// Parts of a multipart upload.
 const PART: usize = 8 << 20;
 
-/// Blobs in an S3-compatible bucket under a key prefix; uploads stage in a local folder.
+/// Blobs in an object store (a bucket under a key prefix, or a local folder); uploads stage in a
+/// local folder.
 pub struct ObjectBlobs {
     bucket: Arc<dyn ObjectStore>,
     prefix: String,
@@ -59,6 +62,28 @@ impl ObjectBlobs {
             bucket: Arc::new(store),
             prefix: parsed.path().trim_matches('/').to_string(),
             url: url.to_string(),
+            staging,
+        })
+    }
+
+    /// Keeps blobs in `DIR/blobs/` (the layout of the data dir) for `file://DIR`, through
+    /// object_store's local filesystem with fsync on, so a stored blob survives a power cut.
+    pub fn open_local(dir: &Path, staging: PathBuf) -> Result<Self, BlobError> {
+        let url = format!("file://{}", dir.display());
+        let root = dir.join("blobs");
+        for d in [root.clone(), staging.clone()] {
+            std::fs::create_dir_all(&d).map_err(|source| BlobError::Io {
+                key: d.display().to_string(),
+                source,
+            })?;
+        }
+        let store = LocalFileSystem::new_with_prefix(&root)
+            .map_err(|e| BlobError::Config(format!("{url}: {}", first_line(&e))))?
+            .with_fsync(true);
+        Ok(Self {
+            bucket: Arc::new(store),
+            prefix: String::new(),
+            url,
             staging,
         })
     }

@@ -1,0 +1,203 @@
+"""Procedural CAD parts with exact sharp feature curves (issue #12, deliverable 1).
+
+A part is built from a random base (a box, an extruded random polygon, a revolved profile or a
+cylinder) and a few random operations (through holes, blind pockets, bosses, slots, steps),
+then chamfers and fillets of random radius on random edges. The fillet radii are drawn in
+units of the target sampling distance delta (0.5-4 delta): they are the hard negatives,
+smooth and curved but not sharp.
+
+The sharp curves come from the B-rep, not from the mesh: an edge is sharp when its two faces'
+normals differ by more than `angle_deg` along it. Fillet borders (tangent-continuous) and
+periodic seams (one face on both sides) are not sharp. Each sharp edge is sampled as a
+polyline with a step of `delta / 4`.
+
+Everything is seeded: the same seed and version give the same part, mesh and curves.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+GENERATOR_VERSION = "cadgen-1"
+
+
+@dataclass
+class Part:
+    """A generated part: its mesh, its sharp curves, and how it was made."""
+
+    seed: int
+    vertices: np.ndarray  # (n, 3) float64
+    triangles: np.ndarray  # (m, 3) int64
+    curves: list[np.ndarray]  # polylines (k, 3), one per sharp edge
+    delta: float  # target sampling distance the radii were drawn in
+    recipe: list[dict] = field(default_factory=list)
+
+    def digest(self) -> str:
+        """sha256 of the mesh and curves, rounded to 1e-9, for determinism checks."""
+        h = hashlib.sha256()
+        h.update(np.round(self.vertices, 9).tobytes())
+        h.update(self.triangles.astype(np.int64).tobytes())
+        for c in self.curves:
+            h.update(np.round(c, 9).tobytes())
+        return h.hexdigest()
+
+
+def _base(rng: np.random.Generator, recipe: list):
+    from build123d import Box, Cylinder, Plane, Polygon, Polyline, Rot, extrude, make_face, revolve, Axis
+
+    kind = rng.choice(["box", "prism", "revolve", "cylinder"], p=[0.35, 0.3, 0.2, 0.15])
+    if kind == "box":
+        dims = rng.uniform(30, 80, 3)
+        recipe.append({"op": "box", "dims": dims.round(3).tolist()})
+        return Box(*dims), float(dims.min())
+    if kind == "cylinder":
+        r, h = rng.uniform(15, 40), rng.uniform(20, 70)
+        recipe.append({"op": "cylinder", "r": round(r, 3), "h": round(h, 3)})
+        return Cylinder(r, h), float(min(2 * r, h))
+    if kind == "prism":
+        n = int(rng.integers(3, 9))
+        ang = np.sort(rng.uniform(0, 2 * math.pi, n))
+        # Spread the angles so no edge is degenerate.
+        ang = ang * 0.5 + np.linspace(0, 2 * math.pi, n, endpoint=False) * 0.5
+        rad = rng.uniform(20, 40, n)
+        pts = [(float(r * math.cos(a)), float(r * math.sin(a))) for r, a in zip(rad, ang)]
+        h = rng.uniform(15, 50)
+        recipe.append({"op": "prism", "n": n, "h": round(h, 3)})
+        return extrude(make_face(Polygon(*pts, align=None)), h), float(min(h, rad.min()))
+    # A stepped revolved profile: radii and heights of 2-4 steps.
+    steps = int(rng.integers(2, 5))
+    radii = rng.uniform(10, 40, steps)
+    heights = np.cumsum(rng.uniform(8, 25, steps))
+    pts = [(0.0, 0.0)]
+    z = 0.0
+    for r, h in zip(radii, heights):
+        pts += [(float(r), float(z)), (float(r), float(h))]
+        z = float(h)
+    pts += [(0.0, z)]
+    recipe.append({"op": "revolve", "radii": radii.round(3).tolist(), "heights": heights.round(3).tolist()})
+    profile = make_face(Plane.XZ * Polyline(*pts, close=True))
+    return revolve(profile, Axis.Z), float(min(radii.min(), np.diff(np.r_[0, heights]).min()))
+
+
+def _random_point_on_top(part, rng):
+    bb = part.bounding_box()
+    x = rng.uniform(bb.min.X * 0.6 + bb.max.X * 0.4, bb.min.X * 0.4 + bb.max.X * 0.6)
+    y = rng.uniform(bb.min.Y * 0.6 + bb.max.Y * 0.4, bb.min.Y * 0.4 + bb.max.Y * 0.6)
+    return x, y, bb.max.Z, bb
+
+
+def _feature(part, rng, size, recipe):
+    from build123d import Box, Cylinder, Pos, Rot, SlotOverall, extrude
+
+    op = rng.choice(["hole", "pocket", "boss", "slot", "step"])
+    x, y, top, bb = _random_point_on_top(part, rng)
+    depth = float(rng.uniform(0.2, 0.6) * (bb.max.Z - bb.min.Z))
+    s = float(rng.uniform(0.15, 0.35) * size)
+    try:
+        if op == "hole":
+            tool = Pos(x, y, (bb.min.Z + bb.max.Z) / 2) * Cylinder(s / 2, bb.max.Z - bb.min.Z + 2)
+            new = part - tool
+        elif op == "pocket":
+            tool = Pos(x, y, top - depth / 2 + 0.01) * Box(s, s * rng.uniform(0.6, 1.6), depth)
+            new = part - tool
+        elif op == "boss":
+            tool = Pos(x, y, top + depth / 4) * Cylinder(s / 2, depth / 2)
+            new = part + tool
+        elif op == "slot":
+            face = SlotOverall(s * 2, s * 0.6)
+            tool = Pos(x, y, top - depth) * extrude(face, depth + 1)
+            new = part - tool
+        else:  # step: cut a corner block from the top
+            w = float(rng.uniform(0.2, 0.45) * (bb.max.X - bb.min.X))
+            tool = Pos(bb.max.X - w / 2 + 0.01, (bb.min.Y + bb.max.Y) / 2, top - depth / 2 + 0.01) * Box(
+                w, bb.max.Y - bb.min.Y + 2, depth
+            )
+            new = part - tool
+    except Exception:
+        return part
+    if not new.is_valid or len(new.solids()) != 1:
+        return part
+    recipe.append({"op": str(op), "at": [round(x, 3), round(y, 3)], "size": round(s, 3), "depth": round(depth, 3)})
+    return new
+
+
+def _round_edges(part, rng, delta, recipe):
+    from build123d import chamfer, fillet
+
+    edges = part.edges()
+    if not edges:
+        return part
+    for kind in ("fillet", "chamfer"):
+        k = int(rng.integers(0, min(6, len(edges)) + 1))
+        if k == 0:
+            continue
+        pick = sorted(rng.choice(len(edges), size=k, replace=False).tolist())
+        chosen = [edges[i] for i in pick]
+        if kind == "fillet":
+            r = float(rng.uniform(0.5, 4.0) * delta)
+        else:
+            r = float(rng.uniform(1.0, 4.0) * delta)
+        try:
+            new = fillet(chosen, r) if kind == "fillet" else chamfer(chosen, r)
+        except Exception:
+            continue
+        if new.is_valid and len(new.solids()) == 1:
+            part = new
+            recipe.append({"op": kind, "edges": pick, "r": round(r, 4), "r_delta": round(r / delta, 3)})
+            edges = part.edges()
+    return part
+
+
+def _faces_of(edge, faces):
+    return [f for f in faces if any(e.is_same(edge) for e in f.edges())]
+
+
+def sharp_curves(part, delta: float, angle_deg: float = 30.0) -> list[np.ndarray]:
+    """Polylines (step delta/4) along the edges whose two faces meet above `angle_deg`."""
+    faces = part.faces()
+    cos_t = math.cos(math.radians(angle_deg))
+    out = []
+    for e in part.edges():
+        adj = _faces_of(e, faces)
+        if len(adj) != 2 or adj[0].is_same(adj[1]):
+            continue  # a seam of a periodic face, or a free edge
+        n = max(2, int(math.ceil(e.length / (delta / 4))) + 1)
+        ts = np.linspace(0.0, 1.0, n)
+        pts = np.array([tuple(e.position_at(float(t))) for t in ts])
+        # The angle in the edge's interior (the ends can be singular).
+        probe = [0.25, 0.5, 0.75]
+        cos = []
+        for t in probe:
+            p = e.position_at(t)
+            try:
+                n0 = adj[0].normal_at(p)
+                n1 = adj[1].normal_at(p)
+            except Exception:
+                continue
+            cos.append(n0.dot(n1))
+        if cos and float(np.median(cos)) < cos_t:
+            out.append(pts)
+    return out
+
+
+def generate(seed: int, points: int = 30_000, angle_deg: float = 30.0, tolerance: float | None = None) -> Part:
+    """The part of `seed`, with delta chosen so that `points` area-uniform samples cover it."""
+    rng = np.random.default_rng(seed)
+    recipe: list[dict] = []
+    part, size = _base(rng, recipe)
+    for _ in range(int(rng.integers(1, 5))):
+        part = _feature(part, rng, size, recipe)
+    # delta of `points` uniform samples: the median nearest-neighbour distance is about
+    # 0.55 / sqrt(density) for a Poisson process on a surface.
+    delta = 0.55 * math.sqrt(part.area / points)
+    part = _round_edges(part, rng, delta, recipe)
+    tol = tolerance if tolerance is not None else delta / 8
+    verts, tris = part.tessellate(tol, 0.2)
+    v = np.array([tuple(p) for p in verts], dtype=np.float64)
+    t = np.array(tris, dtype=np.int64)
+    curves = sharp_curves(part, delta, angle_deg)
+    return Part(seed=seed, vertices=v, triangles=t, curves=curves, delta=delta, recipe=recipe)

@@ -1,0 +1,83 @@
+"""Checks of the generator's geometry: `python -m unittest training/cadgen/test_cadgen.py`."""
+
+import math
+import sys
+import unittest
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).parent))
+import cadgen  # noqa: E402
+
+
+def length(c):
+    return float(np.linalg.norm(np.diff(c, axis=0), axis=1).sum())
+
+
+class Geometry(unittest.TestCase):
+    def test_a_box_has_twelve_sharp_edges_of_its_perimeter(self):
+        from build123d import Box
+
+        b = Box(10, 20, 30)
+        curves = cadgen.sharp_curves(b, delta=0.5)
+        self.assertEqual(len(curves), 12)
+        self.assertAlmostEqual(sum(map(length, curves)), 4 * (10 + 20 + 30), places=6)
+
+    def test_fillet_borders_are_not_sharp_and_the_arcs_they_meet_are(self):
+        from build123d import Axis, Box, fillet
+
+        b = fillet(Box(10, 20, 30).edges().filter_by(Axis.Z), 2.0)
+        curves = cadgen.sharp_curves(b, delta=0.5)
+        # 8 shortened straight edges and 8 quarter arcs, top and bottom; nothing vertical.
+        self.assertEqual(len(curves), 16)
+        for c in curves:
+            self.assertTrue(np.all(np.abs(c[:, 2]) > 14.9), "a vertical or tangent edge was called sharp")
+        arcs = sum(1 for c in curves if abs(length(c) - math.pi) < 0.01)
+        self.assertEqual(arcs, 8)
+
+    def test_a_cylinder_seam_is_not_sharp(self):
+        from build123d import Cylinder
+
+        curves = cadgen.sharp_curves(Cylinder(5, 10), delta=0.5)
+        self.assertEqual(len(curves), 2)
+        for c in curves:
+            self.assertAlmostEqual(length(c), 2 * math.pi * 5, delta=0.01)
+
+    def test_a_shallow_crease_is_below_the_threshold(self):
+        from build123d import Polygon, extrude, make_face
+
+        # A 20-degree kink between two faces of a prism: sharp at 15 degrees, not at 30.
+        a = math.radians(20)
+        pts = [(0, 0), (10, 0), (10 + 10 * math.cos(a), 10 * math.sin(a)), (20, 10), (0, 10)]
+        p = extrude(make_face(Polygon(*pts, align=None)), 5)
+        n30 = len(cadgen.sharp_curves(p, delta=0.5, angle_deg=30))
+        n15 = len(cadgen.sharp_curves(p, delta=0.5, angle_deg=15))
+        self.assertEqual(n15, n30 + 1)
+
+    def test_the_same_seed_gives_the_same_part_and_different_seeds_do_not(self):
+        a, b, c = cadgen.generate(11), cadgen.generate(11), cadgen.generate(12)
+        self.assertEqual(a.digest(), b.digest())
+        self.assertNotEqual(a.digest(), c.digest())
+        self.assertEqual(a.recipe, b.recipe)
+
+    def test_curve_points_lie_on_the_mesh_surface(self):
+        p = cadgen.generate(5)
+        v, t = p.vertices, p.triangles
+        tri = v[t]
+        pts = np.concatenate(p.curves)[::7]
+        # Distance to the nearest triangle's plane, among triangles whose box holds the point.
+        # Chords of curved edges sit up to the tessellation tolerance (delta/8) inside the arc.
+        m = p.delta / 4
+        lo, hi = tri.min(axis=1) - m, tri.max(axis=1) + m
+        n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        n /= np.linalg.norm(n, axis=1, keepdims=True) + 1e-30
+        for q in pts:
+            inside = np.all((q >= lo) & (q <= hi), axis=1)
+            self.assertTrue(inside.any(), f"{q} is off the mesh")
+            d = np.abs(((q - tri[inside, 0]) * n[inside]).sum(axis=1)).min()
+            self.assertLess(d, p.delta / 4)
+
+
+if __name__ == "__main__":
+    unittest.main()
