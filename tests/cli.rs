@@ -301,6 +301,101 @@ fn synth_and_mesh_ground_truth_write_sharpness_gt() {
     assert_eq!(o.status.code(), Some(2));
 }
 
+/// The 12 edges of the cube of side 2 at the origin as a curves PLY (`vertex` + `edge`).
+fn cube_curves(path: &str, extra_edge: Option<(u32, u32)>) {
+    let mut s = String::new();
+    let corners: Vec<[f32; 3]> = (0..8)
+        .map(|i| {
+            let b = |k: u32| if i >> k & 1 == 1 { 1.0 } else { -1.0 };
+            [b(0), b(1), b(2)]
+        })
+        .collect();
+    let mut edges: Vec<(u32, u32)> = (0..8u32)
+        .flat_map(|i| (0..3).map(move |k| (i, i ^ (1 << k))))
+        .filter(|(a, b)| a < b)
+        .collect();
+    edges.extend(extra_edge);
+    s += &format!(
+        "ply\nformat ascii 1.0\nelement vertex 8\nproperty double x\nproperty double y\nproperty double z\nelement edge {}\nproperty int vertex1\nproperty int vertex2\nend_header\n",
+        edges.len()
+    );
+    for c in &corners {
+        s += &format!("{} {} {}\n", c[0], c[1], c[2]);
+    }
+    for (a, b) in &edges {
+        s += &format!("{a} {b}\n");
+    }
+    std::fs::write(path, s).unwrap();
+}
+
+#[test]
+fn sample_takes_ground_truth_from_exact_curves() {
+    let f = Fixture::new();
+    cube_curves(&f.p("cube.curves.ply"), None);
+    let cube = f.p("cube.obj");
+    let sample = |extra: &[&str], out: &str| {
+        let mut args = vec![
+            "sample", &cube, "-o", out, "--points", "6000", "--seed", "3",
+        ];
+        args.extend_from_slice(extra);
+        ok(&args);
+        crease::io::read_cloud(Path::new(out), &Default::default()).unwrap()
+    };
+    let by_mesh = sample(&["--sharpness-gt"], &f.p("m.ply"));
+    let curves = f.p("cube.curves.ply");
+    let by_curves = sample(&["--curves", &curves], &f.p("k.ply"));
+    // A cube's dihedral edges are its 12 curves, so both truths agree point for point.
+    let (a, b) = (
+        by_mesh.attribute_f32("sharpness_gt").unwrap(),
+        by_curves.attribute_f32("sharpness_gt").unwrap(),
+    );
+    assert_eq!(a.len(), b.len());
+    let worst = a
+        .iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f32::max);
+    assert!(worst < 1e-5, "{worst}");
+    assert!(b.iter().any(|s| *s > 0.9));
+    // Only the curves given count: one edge alone marks far fewer points.
+    std::fs::write(
+        f.p("one.curves.ply"),
+        "ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\nproperty float y\nproperty float z\nelement edge 1\nproperty int vertex1\nproperty int vertex2\nend_header\n-1 -1 -1\n1 -1 -1\n0 1\n",
+    )
+    .unwrap();
+    let one = sample(&["--curves", &f.p("one.curves.ply")], &f.p("o.ply"));
+    let near = |g: &[f32]| g.iter().filter(|s| **s > 0.0).count();
+    let n1 = near(one.attribute_f32("sharpness_gt").unwrap());
+    assert!(n1 > 0 && n1 * 8 < near(b), "{n1} vs {}", near(b));
+    // A curve naming a vertex that does not exist, or a file without edges: one line, exit 2.
+    cube_curves(&f.p("bad.curves.ply"), Some((3, 99)));
+    let out = f.p("x.ply");
+    let bad = f.p("bad.curves.ply");
+    let args = [
+        "sample",
+        &cube[..],
+        "-o",
+        &out[..],
+        "--points",
+        "100",
+        "--curves",
+        &bad[..],
+    ];
+    assert_bad_input(&args, "beyond the 8 vertices");
+    let cloud = f.p("m.ply");
+    let args = [
+        "sample",
+        &cube[..],
+        "-o",
+        &out[..],
+        "--points",
+        "100",
+        "--curves",
+        &cloud[..],
+    ];
+    assert_bad_input(&args, "no edge element");
+}
+
 #[test]
 fn dataset_writes_npy_tensors_and_metadata() {
     let f = Fixture::new();

@@ -79,6 +79,27 @@ fn valid_ply(ascii: bool) -> Vec<u8> {
     ply::to_bytes(&c, ascii)
 }
 
+/// An edge graph (feature curves) as `crease edges` writes it.
+fn valid_graph_ply(ascii: bool) -> Vec<u8> {
+    let points = [Vec3::ZERO, Vec3::X, Vec3::Y, Vec3::Z];
+    let g = crease::io::graph::GraphView {
+        points: &points,
+        normals: &[Vec3::Z; 4],
+        corner: &[true, false, false, true],
+        edges: &[[0, 1], [1, 2], [2, 3]],
+    };
+    crease::io::graph::to_ply(&g, ascii)
+}
+
+#[test]
+fn edge_graphs_read_back_their_segments() {
+    for ascii in [false, true] {
+        let p = ply::parse(&valid_graph_ply(ascii)).unwrap();
+        assert_eq!(p.edges, vec![[0, 1], [1, 2], [2, 3]], "ascii {ascii}");
+        assert_eq!(p.cloud.len(), 4);
+    }
+}
+
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(512))]
 
@@ -104,8 +125,8 @@ proptest! {
     }
 
     #[test]
-    fn mutated_ply_never_panics(ascii in any::<bool>(), edits in prop::collection::vec((any::<prop::sample::Index>(), any::<u8>()), 1..8), cut in any::<prop::sample::Index>()) {
-        let mut b = valid_ply(ascii);
+    fn mutated_ply_never_panics(ascii in any::<bool>(), graph in any::<bool>(), edits in prop::collection::vec((any::<prop::sample::Index>(), any::<u8>()), 1..8), cut in any::<prop::sample::Index>()) {
+        let mut b = if graph { valid_graph_ply(ascii) } else { valid_ply(ascii) };
         for (i, v) in edits {
             let k = i.index(b.len());
             b[k] = v;

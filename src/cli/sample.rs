@@ -26,6 +26,10 @@ pub struct SampleCmd {
     /// Add `sharpness_gt` from the mesh edges with a dihedral angle over 30°.
     #[arg(long)]
     sharpness_gt: bool,
+    /// Add `sharpness_gt` from these exact feature curves instead (a PLY with `vertex` and
+    /// `edge` elements, as training/cadgen writes them).
+    #[arg(long, value_name = "CURVES.ply")]
+    curves: Option<PathBuf>,
 }
 
 /// Samples the mesh, adds noise in δ of the clean samples, writes the cloud.
@@ -34,7 +38,13 @@ pub fn run_sample(a: SampleCmd, progress: &Progress) -> Result<(), CliError> {
     progress.report("sampling", 0.0);
     let m = io::read_mesh(&a.mesh)?;
     let mut cloud = sampling::sample_mesh(&m, a.points, a.sample.seed, a.sample.method);
-    let d = if a.sharpness_gt {
+    let d = if let Some(path) = &a.curves {
+        let features: Vec<synth::Feature> = io::read_curves(path)?
+            .into_iter()
+            .map(|[p, q]| synth::Feature::Segment(p, q))
+            .collect();
+        synth::attach_ground_truth(&mut cloud, &features, true)
+    } else if a.sharpness_gt {
         let features = synth::mesh_features(&m, synth::DIHEDRAL_DEGREES);
         synth::attach_ground_truth(&mut cloud, &features, true)
     } else {

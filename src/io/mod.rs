@@ -189,6 +189,31 @@ pub fn read_cloud(path: &Path, opts: &ReadOptions) -> Result<PointCloud, IoError
     Ok(cloud)
 }
 
+/// Reads feature curves as segments (world coordinates): a PLY with `vertex` and `edge`
+/// (`vertex1 vertex2`) elements, as `crease edges` and `training/cadgen` write them.
+pub fn read_curves(path: &Path) -> Result<Vec<[glam::Vec3; 2]>, IoError> {
+    let p = ply::parse(&read_bytes(path)?).map_err(malformed(path))?;
+    if p.edges.is_empty() {
+        return Err(malformed(path)(
+            "no edge element: curves are a PLY with `vertex` and `edge` (vertex1 vertex2)".into(),
+        ));
+    }
+    let n = p.cloud.len();
+    let at = |i: u32| p.cloud.world(i as usize).as_vec3();
+    p.edges
+        .iter()
+        .map(|&[a, b]| {
+            if (a as usize) < n && (b as usize) < n {
+                Ok([at(a), at(b)])
+            } else {
+                Err(malformed(path)(format!(
+                    "edge ({a}, {b}) names a vertex beyond the {n} vertices"
+                )))
+            }
+        })
+        .collect()
+}
+
 /// Reads a triangle mesh.
 pub fn read_mesh(path: &Path) -> Result<TriMesh, IoError> {
     let fmt = format_of(path).ok_or_else(|| IoError::UnknownFormat {

@@ -19,6 +19,19 @@ pub struct PlyData {
     pub cloud: PointCloud,
     /// Triangles indexing `cloud.positions`.
     pub faces: Vec<[u32; 3]>,
+    /// Segments of an `edge` element (`vertex1`, `vertex2`), as `crease edges` writes them.
+    pub edges: Vec<[u32; 2]>,
+}
+
+/// An edge endpoint index from a decoded scalar.
+fn edge_index(v: f64) -> Result<u32, String> {
+    if v >= 0.0 && v <= u32::MAX as f64 && v.fract() == 0.0 {
+        Ok(v as u32)
+    } else {
+        Err(format!(
+            "edge vertex index {v} is not a non-negative integer"
+        ))
+    }
 }
 
 #[derive(Clone, Copy)]
@@ -365,6 +378,25 @@ pub fn parse(bytes: &[u8]) -> Result<PlyData, String> {
                 }
                 out.cloud = sink.finish()?;
                 have_vertex = true;
+            } else if def.name == "edge" {
+                let at = |name: &str| def.properties.keys().position(|k| k == name);
+                let (Some(a), Some(b)) = (at("vertex1"), at("vertex2")) else {
+                    return Err("the edge element needs 'vertex1' and 'vertex2'".into());
+                };
+                let offs: Vec<usize> = types
+                    .iter()
+                    .scan(0, |o, t| {
+                        let here = *o;
+                        *o += scalar_size(*t);
+                        Some(here)
+                    })
+                    .collect();
+                out.edges.reserve(def.count);
+                for row in data.chunks_exact(rec) {
+                    let v1 = read_scalar(&row[offs[a]..], types[a], be);
+                    let v2 = read_scalar(&row[offs[b]..], types[b], be);
+                    out.edges.push([edge_index(v1)?, edge_index(v2)?]);
+                }
             }
             continue;
         }
@@ -397,6 +429,16 @@ pub fn parse(bytes: &[u8]) -> Result<PlyData, String> {
             }
             out.cloud = sink.finish()?;
             have_vertex = true;
+        } else if def.name == "edge" {
+            for e in &elems {
+                let v = |k: &str| {
+                    e.get(k)
+                        .and_then(property_f64)
+                        .ok_or_else(|| format!("edge element without a scalar '{k}'"))
+                        .and_then(edge_index)
+                };
+                out.edges.push([v("vertex1")?, v("vertex2")?]);
+            }
         } else if is_face {
             let key = ["vertex_indices", "vertex_index"]
                 .into_iter()
