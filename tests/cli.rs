@@ -469,6 +469,59 @@ fn dataset_writes_npy_tensors_and_metadata() {
     );
 }
 
+/// Sum of a float32 `.npy` array.
+fn npy_sum(path: &str) -> f64 {
+    let b = std::fs::read(path).unwrap();
+    let hlen = u16::from_le_bytes([b[8], b[9]]) as usize;
+    b[10 + hlen..]
+        .chunks_exact(4)
+        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]) as f64)
+        .sum()
+}
+
+#[test]
+fn dataset_takes_ground_truth_from_curves_beside_a_mesh_dir_s_meshes() {
+    let f = Fixture::new();
+    let parts = f.p("parts");
+    std::fs::create_dir(&parts).unwrap();
+    std::fs::copy(f.p("cube.obj"), format!("{parts}/cube.obj")).unwrap();
+    let build = |out: &str, meshes: &[&str]| {
+        let mut args = vec![
+            "dataset",
+            "sharpness",
+            "-o",
+            out,
+            "--points",
+            "3000",
+            "--per-cloud",
+            "300",
+            "--noise",
+            "0",
+            "--size",
+            "16",
+        ];
+        args.extend_from_slice(meshes);
+        ok(&args);
+        npy_sum(&format!("{out}/y.npy"))
+    };
+    let (a, b) = (f.p("ds-a"), f.p("ds-b"));
+    let dihedral = build(&a, &["--mesh-dir", &parts]);
+    // One edge of the cube as the exact curves: the cube's rows lose most of their positives.
+    std::fs::write(
+        format!("{parts}/cube.curves.ply"),
+        "ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\nproperty float y\nproperty float z\nelement edge 1\nproperty int vertex1\nproperty int vertex2\nend_header\n-1 -1 -1\n1 -1 -1\n0 1\n",
+    )
+    .unwrap();
+    let curves = build(&b, &["--mesh-dir", &parts]);
+    assert!(curves < dihedral - 1.0, "{curves} vs {dihedral}");
+    let empty = f.p("empty");
+    std::fs::create_dir(&empty).unwrap();
+    assert_bad_input(
+        &["dataset", "sharpness", "-o", &a, "--mesh-dir", &empty],
+        "holds no .obj meshes",
+    );
+}
+
 #[test]
 fn smooth_segment_and_edges_run_on_a_noisy_cube() {
     let f = Fixture::new();

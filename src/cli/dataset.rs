@@ -51,9 +51,36 @@ pub struct Args {
     /// Random seed.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// CAD meshes to add to the synthetic shapes (ground truth from dihedral angles).
+    /// CAD meshes to add to the synthetic shapes (ground truth from `NAME.curves.ply` beside the
+    /// mesh when there is one, as training/cadgen writes them; else from dihedral angles).
     #[arg(long)]
     mesh: Vec<PathBuf>,
+    /// Also every `.obj` mesh in this folder, in name order (a training/cadgen split).
+    #[arg(long, value_name = "DIR")]
+    mesh_dir: Vec<PathBuf>,
+}
+
+/// The `--mesh` files, then each `--mesh-dir`'s `.obj` files in name order.
+fn meshes(a: &Args) -> Result<Vec<PathBuf>, CliError> {
+    let mut out = a.mesh.clone();
+    for dir in &a.mesh_dir {
+        let entries = std::fs::read_dir(dir)
+            .map_err(|e| CliError::Usage(format!("--mesh-dir {}: {e}", dir.display())))?;
+        let mut found: Vec<PathBuf> = entries
+            .flatten()
+            .map(|e| e.path())
+            .filter(|p| p.extension().is_some_and(|x| x == "obj"))
+            .collect();
+        if found.is_empty() {
+            return Err(CliError::Usage(format!(
+                "--mesh-dir {} holds no .obj meshes",
+                dir.display()
+            )));
+        }
+        found.sort();
+        out.extend(found);
+    }
+    Ok(out)
 }
 
 /// Checks the settings and writes the dataset.
@@ -75,6 +102,7 @@ pub fn run(a: Args, progress: &Progress) -> Result<(), CliError> {
         ));
     }
     check_counts(a.points, a.noise.iter().copied().fold(0.0, f32::max))?;
+    let meshes = meshes(&a)?;
     let spec = DatasetSpec {
         representation: a.representation,
         sorted: a.sorted,
@@ -84,7 +112,7 @@ pub fn run(a: Args, progress: &Progress) -> Result<(), CliError> {
         radius: (rmin, rmax),
         size,
         seed: a.seed,
-        meshes: a.mesh,
+        meshes,
     };
     let meta = dataset::write(&spec, &a.output, progress)?;
     println!(

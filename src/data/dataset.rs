@@ -57,7 +57,8 @@ pub struct DatasetSpec {
     pub size: usize,
     /// Run seed.
     pub seed: u64,
-    /// CAD meshes added to the synthetic shapes.
+    /// CAD meshes added to the synthetic shapes; one with `NAME.curves.ply` beside it takes its
+    /// ground truth from those curves, others from dihedral angles over 30°.
     pub meshes: Vec<PathBuf>,
 }
 
@@ -137,7 +138,13 @@ fn sources(spec: &DatasetSpec, method: SampleMethod, seed: u64) -> Result<Vec<So
         let mesh: TriMesh = crate::io::read_mesh(path)?;
         let s = seed ^ ((100 + i) as u64 * 0x9e37);
         let clean = sampling::sample_mesh(&mesh, spec.points, s, method);
-        let features = synth::mesh_features(&mesh, synth::DIHEDRAL_DEGREES);
+        let features = match curves_beside(path) {
+            Some(curves) => crate::io::read_curves(&curves)?
+                .into_iter()
+                .map(|[p, q]| synth::Feature::Segment(p, q))
+                .collect(),
+            None => synth::mesh_features(&mesh, synth::DIHEDRAL_DEGREES),
+        };
         let name = path.file_name().map_or_else(
             || path.display().to_string(),
             |n| n.to_string_lossy().into_owned(),
@@ -150,6 +157,13 @@ fn sources(spec: &DatasetSpec, method: SampleMethod, seed: u64) -> Result<Vec<So
         });
     }
     Ok(out)
+}
+
+/// `NAME.curves.ply` beside the mesh `NAME.EXT` (training/cadgen writes one per part): exact
+/// feature curves, used as ground truth instead of the mesh's dihedral edges.
+pub fn curves_beside(mesh: &std::path::Path) -> Option<PathBuf> {
+    let c = mesh.with_extension("curves.ply");
+    c.is_file().then_some(c)
 }
 
 /// Rows of one dataset: representations, targets and radii (in δ).

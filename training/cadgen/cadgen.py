@@ -1,7 +1,8 @@
 """Procedural CAD parts with exact sharp feature curves (issue #12, deliverable 1).
 
 A part is built from a random base (a box, an extruded random polygon, a revolved profile or a
-cylinder) and a few random operations (through holes, blind pockets, bosses, slots, steps),
+cylinder) and a few random operations (through holes, blind pockets, bosses, slots, steps) on
+random planar faces (drawn by area, in each face's own frame),
 then chamfers and fillets of random radius on random edges. The fillet radii are drawn in
 units of the target sampling distance delta (0.5-4 delta): they are the hard negatives,
 smooth and curved but not sharp.
@@ -22,7 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-GENERATOR_VERSION = "cadgen-1"
+GENERATOR_VERSION = "cadgen-2"
 
 
 @dataclass
@@ -83,45 +84,59 @@ def _base(rng: np.random.Generator, recipe: list):
     return revolve(profile, Axis.Z), float(min(radii.min(), np.diff(np.r_[0, heights]).min()))
 
 
-def _random_point_on_top(part, rng):
-    bb = part.bounding_box()
-    x = rng.uniform(bb.min.X * 0.6 + bb.max.X * 0.4, bb.min.X * 0.4 + bb.max.X * 0.6)
-    y = rng.uniform(bb.min.Y * 0.6 + bb.max.Y * 0.4, bb.min.Y * 0.4 + bb.max.Y * 0.6)
-    return x, y, bb.max.Z, bb
+def _planar_face(part, rng):
+    """A planar face drawn with probability proportional to its area, or None."""
+    from build123d import GeomType
+
+    faces = [f for f in part.faces() if f.geom_type == GeomType.PLANE and f.area > 1.0]
+    if not faces:
+        return None
+    w = np.array([f.area for f in faces])
+    return faces[int(rng.choice(len(faces), p=w / w.sum()))]
 
 
 def _feature(part, rng, size, recipe):
-    from build123d import Box, Cylinder, Pos, Rot, SlotOverall, extrude
+    """One operation on a random planar face, in that face's frame (z = outward normal)."""
+    from build123d import Box, Cylinder, Plane, Pos, SlotOverall, extrude
 
+    face = _planar_face(part, rng)
+    if face is None:
+        return part
     op = rng.choice(["hole", "pocket", "boss", "slot", "step"])
-    x, y, top, bb = _random_point_on_top(part, rng)
-    depth = float(rng.uniform(0.2, 0.6) * (bb.max.Z - bb.min.Z))
-    s = float(rng.uniform(0.15, 0.35) * size)
+    reach = math.sqrt(face.area)
+    u, v = rng.uniform(-0.2, 0.2, 2) * reach
+    s = float(rng.uniform(0.15, 0.35) * min(size, reach))
+    depth = float(rng.uniform(0.15, 0.4) * size)
+    eps = 0.01
+    frame = Plane(face).location * Pos(float(u), float(v), 0)
     try:
         if op == "hole":
-            tool = Pos(x, y, (bb.min.Z + bb.max.Z) / 2) * Cylinder(s / 2, bb.max.Z - bb.min.Z + 2)
-            new = part - tool
+            tool = Cylinder(s / 2, 4 * size)
         elif op == "pocket":
-            tool = Pos(x, y, top - depth / 2 + 0.01) * Box(s, s * rng.uniform(0.6, 1.6), depth)
-            new = part - tool
+            tool = Pos(0, 0, -depth / 2 + eps) * Box(s, s * rng.uniform(0.6, 1.6), depth)
         elif op == "boss":
-            tool = Pos(x, y, top + depth / 4) * Cylinder(s / 2, depth / 2)
-            new = part + tool
+            tool = Pos(0, 0, depth / 4 - eps) * Cylinder(s / 2, depth / 2)
         elif op == "slot":
-            face = SlotOverall(s * 2, s * 0.6)
-            tool = Pos(x, y, top - depth) * extrude(face, depth + 1)
-            new = part - tool
-        else:  # step: cut a corner block from the top
-            w = float(rng.uniform(0.2, 0.45) * (bb.max.X - bb.min.X))
-            tool = Pos(bb.max.X - w / 2 + 0.01, (bb.min.Y + bb.max.Y) / 2, top - depth / 2 + 0.01) * Box(
-                w, bb.max.Y - bb.min.Y + 2, depth
-            )
-            new = part - tool
+            tool = Pos(0, 0, -depth) * extrude(SlotOverall(s * 2, s * 0.6), depth + eps)
+        else:  # step: a block across the face's edge, cut down into the part
+            w = float(rng.uniform(0.2, 0.45) * reach)
+            tool = Pos(reach / 2, 0, -depth / 2 + eps) * Box(w, 2 * reach, depth)
+        tool = frame * tool
+        new = part + tool if op == "boss" else part - tool
     except Exception:
         return part
     if not new.is_valid or len(new.solids()) != 1:
         return part
-    recipe.append({"op": str(op), "at": [round(x, 3), round(y, 3)], "size": round(s, 3), "depth": round(depth, 3)})
+    n = Plane(face).z_dir
+    recipe.append(
+        {
+            "op": str(op),
+            "normal": [round(n.X, 4), round(n.Y, 4), round(n.Z, 4)],
+            "at": [round(float(u), 3), round(float(v), 3)],
+            "size": round(s, 3),
+            "depth": round(depth, 3),
+        }
+    )
     return new
 
 

@@ -61,6 +61,14 @@ class Geometry(unittest.TestCase):
         self.assertNotEqual(a.digest(), c.digest())
         self.assertEqual(a.recipe, b.recipe)
 
+    def test_features_land_on_many_faces_not_only_the_top(self):
+        normals = set()
+        for seed in range(12):
+            for r in cadgen.generate(seed).recipe:
+                if "normal" in r:
+                    normals.add(tuple(round(x) for x in r["normal"]))
+        self.assertGreaterEqual(len(normals), 3, normals)
+
     def test_curve_points_lie_on_the_mesh_surface(self):
         p = cadgen.generate(5)
         v, t = p.vertices, p.triangles
