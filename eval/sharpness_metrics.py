@@ -6,7 +6,7 @@ Per cloud: recall and false-positive rate at s >= 0.75 (a point is sharp when wi
 of a curve, gt >= 0.75), RMSE of min(d, 4 delta) in delta (= 4 * RMS(s - gt)), and the SSE
 ratio sum (s - gt)^2 / sum gt^2. Prints one JSON line per cloud and the mean over clouds.
 
-    eval/sharpness_metrics.py OUT/*.s.ply
+    .venv-cad/bin/python eval/sharpness_metrics.py OUT/*.s.ply   (any Python with numpy)
 """
 
 import json
