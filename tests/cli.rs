@@ -364,6 +364,16 @@ fn sample_takes_ground_truth_from_exact_curves() {
     )
     .unwrap();
     let one = sample(&["--curves", &f.p("one.curves.ply")], &f.p("o.ply"));
+    // A part without sharp curves (every edge filleted) has an edge element of 0 entries: no
+    // point is sharp.
+    std::fs::write(
+        f.p("none.curves.ply"),
+        "ply\nformat ascii 1.0\nelement vertex 0\nproperty float x\nproperty float y\nproperty float z\nelement edge 0\nproperty int vertex1\nproperty int vertex2\nend_header\n",
+    )
+    .unwrap();
+    let none = sample(&["--curves", &f.p("none.curves.ply")], &f.p("n.ply"));
+    let gt = none.attribute_f32("sharpness_gt").unwrap();
+    assert!(gt.iter().all(|s| *s == 0.0));
     let near = |g: &[f32]| g.iter().filter(|s| **s > 0.0).count();
     let n1 = near(one.attribute_f32("sharpness_gt").unwrap());
     assert!(n1 > 0 && n1 * 8 < near(b), "{n1} vs {}", near(b));

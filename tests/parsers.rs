@@ -95,7 +95,7 @@ fn valid_graph_ply(ascii: bool) -> Vec<u8> {
 fn edge_graphs_read_back_their_segments() {
     for ascii in [false, true] {
         let p = ply::parse(&valid_graph_ply(ascii)).unwrap();
-        assert_eq!(p.edges, vec![[0, 1], [1, 2], [2, 3]], "ascii {ascii}");
+        assert_eq!(p.edges, Some(vec![[0, 1], [1, 2], [2, 3]]), "ascii {ascii}");
         assert_eq!(p.cloud.len(), 4);
     }
 }

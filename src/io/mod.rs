@@ -193,14 +193,15 @@ pub fn read_cloud(path: &Path, opts: &ReadOptions) -> Result<PointCloud, IoError
 /// (`vertex1 vertex2`) elements, as `crease edges` and `training/cadgen` write them.
 pub fn read_curves(path: &Path) -> Result<Vec<[glam::Vec3; 2]>, IoError> {
     let p = ply::parse(&read_bytes(path)?).map_err(malformed(path))?;
-    if p.edges.is_empty() {
+    // A part with no sharp curve (every edge filleted) has an edge element of 0 entries.
+    let Some(edges) = &p.edges else {
         return Err(malformed(path)(
             "no edge element: curves are a PLY with `vertex` and `edge` (vertex1 vertex2)".into(),
         ));
-    }
+    };
     let n = p.cloud.len();
     let at = |i: u32| p.cloud.world(i as usize).as_vec3();
-    p.edges
+    edges
         .iter()
         .map(|&[a, b]| {
             if (a as usize) < n && (b as usize) < n {

@@ -19,8 +19,9 @@ pub struct PlyData {
     pub cloud: PointCloud,
     /// Triangles indexing `cloud.positions`.
     pub faces: Vec<[u32; 3]>,
-    /// Segments of an `edge` element (`vertex1`, `vertex2`), as `crease edges` writes them.
-    pub edges: Vec<[u32; 2]>,
+    /// Segments of an `edge` element (`vertex1`, `vertex2`), as `crease edges` writes them;
+    /// `None` without an `edge` element (an element of 0 edges gives an empty list).
+    pub edges: Option<Vec<[u32; 2]>>,
 }
 
 /// An edge endpoint index from a decoded scalar.
@@ -391,11 +392,12 @@ pub fn parse(bytes: &[u8]) -> Result<PlyData, String> {
                         Some(here)
                     })
                     .collect();
-                out.edges.reserve(def.count);
+                let edges = out.edges.get_or_insert_with(Vec::new);
+                edges.reserve(def.count);
                 for row in data.chunks_exact(rec) {
                     let v1 = read_scalar(&row[offs[a]..], types[a], be);
                     let v2 = read_scalar(&row[offs[b]..], types[b], be);
-                    out.edges.push([edge_index(v1)?, edge_index(v2)?]);
+                    edges.push([edge_index(v1)?, edge_index(v2)?]);
                 }
             }
             continue;
@@ -430,6 +432,7 @@ pub fn parse(bytes: &[u8]) -> Result<PlyData, String> {
             out.cloud = sink.finish()?;
             have_vertex = true;
         } else if def.name == "edge" {
+            let edges = out.edges.get_or_insert_with(Vec::new);
             for e in &elems {
                 let v = |k: &str| {
                     e.get(k)
@@ -437,7 +440,7 @@ pub fn parse(bytes: &[u8]) -> Result<PlyData, String> {
                         .ok_or_else(|| format!("edge element without a scalar '{k}'"))
                         .and_then(edge_index)
                 };
-                out.edges.push([v("vertex1")?, v("vertex2")?]);
+                edges.push([v("vertex1")?, v("vertex2")?]);
             }
         } else if is_face {
             let key = ["vertex_indices", "vertex_index"]
