@@ -389,6 +389,8 @@ pub struct Run {
     /// The stages run so far and the models they used.
     pub ran: RanWith,
     index: Option<Index>,
+    /// The cloud's normals are this run's PCA normals with the default k (what the models saw).
+    normals_are_pca: bool,
 }
 
 impl Run {
@@ -399,12 +401,14 @@ impl Run {
             graph: None,
             ran: RanWith::default(),
             index: None,
+            normals_are_pca: false,
         }
     }
 
     /// Replaces the positions (and normals); the tree and δ are rebuilt on next use.
     fn moved(&mut self) {
         self.index = None;
+        self.normals_are_pca = false;
     }
 
     /// Runs one stage, inserting normals and sharpness where it needs them.
@@ -520,6 +524,7 @@ impl Run {
         let tree = &index(&mut self.index, pos).tree;
         let n = normals::compute(pos, tree, k, progress);
         self.cloud.normals = Some(n);
+        self.normals_are_pca = k == normals::DEFAULT_K;
         Ok(())
     }
 
@@ -563,10 +568,24 @@ impl Run {
                 sha256: m.entry.sha256.clone(),
             });
         }
+        let given = normals_of(&self.cloud, "sharpness")?;
         let Index { tree, delta } = index(&mut self.index, &self.cloud.positions);
+        // The models were trained on PCA normals (k = 30); exact mesh or scanner normals jump at
+        // an edge where PCA ones bend, and a heightmap in such a frame is not one the model knows.
+        let pca = if self.normals_are_pca {
+            None
+        } else {
+            Some(normals::pca_toward(
+                &self.cloud.positions,
+                tree,
+                normals::DEFAULT_K,
+                given,
+                progress,
+            ))
+        };
         let c = Cloud {
             positions: &self.cloud.positions,
-            normals: normals_of(&self.cloud, "sharpness")?,
+            normals: pca.as_deref().unwrap_or(given),
             tree,
             delta: *delta,
         };
@@ -695,5 +714,35 @@ mod tests {
             Err(PipelineError::BadParameter { param: "s_min", .. })
         ));
         assert_eq!(Stage::validate_all(&[]).unwrap_err().code(), "bad-pipeline");
+    }
+
+    #[test]
+    fn regression_sharpness_reads_pca_normals_not_the_exact_mesh_normals_a_cloud_carries() {
+        // A cube sampled with its exact face normals: at an edge they jump by 90°, where the
+        // PCA normals the models were trained on bend. The field must not depend on which the
+        // file carried (measured: recall 0.16 against 0.62 on a generated part before the fix).
+        let exact = sample_uniform(&shapes::cube(1.0), 6_000, 2);
+        let stage = Stage::Sharpness {
+            model: sharpness::DEFAULT_MODEL.into(),
+            radius: 8.0,
+        };
+        let with_exact = run(
+            exact.clone(),
+            std::slice::from_ref(&stage),
+            &Progress::hidden(),
+        )
+        .unwrap();
+        let bare = PointCloud::from_positions(exact.positions.clone());
+        let with_pca = run(bare, &[stage], &Progress::hidden()).unwrap();
+        let a = with_exact.cloud.attribute_f32("sharpness").unwrap();
+        let b = with_pca.cloud.attribute_f32("sharpness").unwrap();
+        let differ = a
+            .iter()
+            .zip(b)
+            .filter(|(x, y)| (*x - *y).abs() > 1e-4)
+            .count();
+        assert_eq!(differ, 0, "{differ} of {} points differ", a.len());
+        // And the cloud keeps its own normals.
+        assert_eq!(with_exact.cloud.normals, exact.normals);
     }
 }

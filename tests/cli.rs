@@ -569,6 +569,7 @@ fn smooth_segment_and_edges_run_on_a_noisy_cube() {
         "sharpness-hm-stn",
         "sharpness-hm-stn-cad",
         "sharpness-na-cnn",
+        "sharpness-hm-cadgen",
     ] {
         let m = f.p(&format!("{model}.ply"));
         ok(&["sharpness", &f.p("gt.ply"), "-o", &m, "--model", model]);
@@ -864,4 +865,96 @@ fn e57_scans_report_their_header_and_convert_in_world_coordinates() {
     std::fs::write(&las_cut, &full[..full.len() * 2 / 3]).unwrap();
     assert_bad_input(&["info", &las_cut], "cut.laz");
     assert_bad_input(&["convert", &src, &f.p("x.e57")], "unsupported extension");
+}
+
+/// The 12 edges of the cube [-1, 1]³ as a curves PLY (the format training/cadgen writes).
+fn write_cube_curves(path: &Path) {
+    let c = [-1.0f32, 1.0];
+    let mut v = Vec::new();
+    for &x in &c {
+        for &y in &c {
+            for &z in &c {
+                v.push([x, y, z]);
+            }
+        }
+    }
+    let mut e = Vec::new();
+    for i in 0..8usize {
+        for j in i + 1..8 {
+            let diff = (0..3).filter(|&k| v[i][k] != v[j][k]).count();
+            if diff == 1 {
+                e.push((i, j));
+            }
+        }
+    }
+    let mut s = format!(
+        "ply\nformat ascii 1.0\nelement vertex 8\nproperty double x\nproperty double y\n\
+         property double z\nelement edge {}\nproperty int vertex1\nproperty int vertex2\nend_header\n",
+        e.len()
+    );
+    for p in &v {
+        s += &format!("{} {} {}\n", p[0], p[1], p[2]);
+    }
+    for (a, b) in &e {
+        s += &format!("{a} {b}\n");
+    }
+    std::fs::write(path, s).unwrap();
+}
+
+#[test]
+fn eval_sharpness_scores_fields_against_the_curves_side_by_side() {
+    let f = Fixture::new();
+    let parts = f.root.join("parts");
+    std::fs::create_dir(&parts).unwrap();
+    write_obj(&parts.join("0000001.obj"), &shapes::cube(1.0));
+    write_cube_curves(&parts.join("0000001.curves.ply"));
+    let report = f.p("report.json");
+    let out = ok(&[
+        "eval-sharpness",
+        "--parts",
+        &parts.to_string_lossy(),
+        "--mesh",
+        &f.p("sphere.obj"),
+        "--model",
+        "pca",
+        "--model",
+        "sharpness-hm-stn",
+        "--points",
+        "4000",
+        "--noise",
+        "0,1.5",
+        "--json",
+        &report,
+    ]);
+    assert!(out.contains("| parts (1) | 0 | pca |"), "{out}");
+    let r = json(&std::fs::read_to_string(&report).unwrap());
+    let cases = r["cases"].as_array().unwrap();
+    // Cube and sphere, two noise levels each.
+    assert_eq!(cases.len(), 4);
+    for c in cases {
+        for field in ["pca", "sharpness-hm-stn"] {
+            let s = &c["fields"][field];
+            for k in ["recall", "fpr"] {
+                let v = s[k].as_f64().unwrap();
+                assert!((0.0..=1.0).contains(&v), "{k} {v}");
+            }
+            assert!(s["rmse"].as_f64().unwrap() >= 0.0);
+        }
+    }
+    // The cube has sharp points (about 12 edges × 2δ wide); the sphere has none.
+    assert!(cases[0]["fields"]["pca"]["sharp"].as_u64().unwrap() > 200);
+    assert_eq!(cases[2]["fields"]["pca"]["sharp"].as_u64().unwrap(), 0);
+    assert!(r["summary"]["parts"]["0"]["pca"]["recall"].is_number());
+    // The half-pipe's truth is its analytic rims (a regression: it was scored as all zero).
+    let out = ok(&["eval-sharpness", "--half-pipe", "--model", "pca"]);
+    let row = out.lines().find(|l| l.starts_with("| pca |")).unwrap();
+    let mean: f64 = row.split('|').nth(2).unwrap().trim().parse().unwrap();
+    assert!(
+        (0.3..1.5).contains(&mean),
+        "PCA half-pipe mean SSE ratio {mean}: {out}"
+    );
+    // A folder without parts is a usage error that says how to make one.
+    let o = crease(&["eval-sharpness", "--parts", &f.root.to_string_lossy()]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("generate.py"));
 }

@@ -92,8 +92,16 @@ def main():
     ap.add_argument("--val-source", action="append", default=[],
                     help="hold out every row of this source (e.g. cad_round.stl) for validation; "
                          "repeatable. Without it, 5%% of the rows at random")
+    ap.add_argument("--val-data", help="validation rows from this dataset (a split of other shapes) "
+                                       "instead of rows of --data")
     ap.add_argument("--pos-weight", type=float, default=2.0,
                     help="how much more often rows with s > 0 are drawn")
+    ap.add_argument("--loss", choices=["mse", "l1"], default="mse",
+                    help="mse: the conditional mean of s; l1: its median, so s >= 0.75 (d < 1 delta) "
+                         "exactly where the net finds d < 1 delta more likely than not")
+    ap.add_argument("--width", type=int, default=16, help="channels of the first convolution")
+    ap.add_argument("--rows-per-epoch", type=int, default=0,
+                    help="rows drawn per epoch (default: as many as training rows)")
     ap.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--models", default=os.path.join(os.path.dirname(__file__), "..", "models"))
@@ -115,7 +123,14 @@ def main():
     radial = rep != "heightmap"
     roll = radial and not meta["contract"].get("sorted", False)
     rng = np.random.default_rng(a.seed)
-    if a.val_source:
+    if a.val_data:
+        vmeta = json.load(open(os.path.join(a.val_data, "meta.json")))
+        if vmeta["contract"] != meta["contract"]:
+            raise SystemExit(f"--val-data {a.val_data}: its representation differs from {a.data}'s")
+        xval = np.load(os.path.join(a.val_data, "x.npy"), mmap_mode="r")
+        yval = np.load(os.path.join(a.val_data, "y.npy")).astype(np.float32)
+        val, train = np.arange(len(yval)), rng.permutation(n)
+    elif a.val_source:
         # Whole held-out shapes measure generalisation; random rows share clouds with training.
         held = np.zeros(n, dtype=bool)
         names = {src["source"] for src in meta["sources"]}
@@ -129,6 +144,8 @@ def main():
     else:
         order = rng.permutation(n)
         val, train = np.sort(order[:max(1, n // 20)]), order[max(1, n // 20):]
+    if not a.val_data:
+        xval, yval = x, y
     n_val = len(val)
     # Rows near features are rarer; draw them more often.
     w = np.where(y[train] > 0, a.pos_weight, 1.0)
@@ -137,13 +154,15 @@ def main():
                  a.data, n, n_val, 100 * (y > 0).mean(), meta["dataset_id"], a.device)
 
     dev = torch.device(a.device)
-    net = (RadialNet(size=k) if radial else Net(size=k)).to(dev)
+    net = (RadialNet(size=k, width=a.width) if radial else Net(size=k, width=a.width)).to(dev)
     params = sum(p.numel() for p in net.parameters())
     opt = torch.optim.AdamW(net.parameters(), lr=a.lr, weight_decay=a.weight_decay)
-    steps = a.epochs * (len(train) // a.batch)
+    per_epoch = a.rows_per_epoch or len(train)
+    steps = a.epochs * (per_epoch // a.batch)
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=a.lr, total_steps=steps)
-    xv = torch.from_numpy(np.ascontiguousarray(x[val])).to(dev)
-    yv = torch.from_numpy(y[val]).to(dev)
+    xv = torch.from_numpy(np.ascontiguousarray(xval[val])).to(dev)
+    yv = torch.from_numpy(yval[val]).to(dev)
+    loss_fn = F.l1_loss if a.loss == "l1" else F.mse_loss
 
     def evaluate():
         net.eval()
@@ -154,14 +173,19 @@ def main():
         # Squared error on rows away from features (false positives) vs near them.
         neg = yv == 0
         fp = float(((p - yv) ** 2)[neg].sum()) / n_val
-        return float(F.mse_loss(p, yv)), float((yv ** 2).mean()), fp
+        # DEF-style detection at s >= 0.75, i.e. d < 1 delta.
+        hit, true = p >= 0.75, yv >= 0.75
+        recall = float((hit & true).sum()) / max(1, int(true.sum()))
+        fpr = float((hit & ~true).sum()) / max(1, int((~true).sum()))
+        return {"mse": float(F.mse_loss(p, yv)), "l1": float(F.l1_loss(p, yv)), "zero": float((yv ** 2).mean()),
+                "fp": fp, "recall": recall, "fpr": fpr}
 
     t0 = time.time()
     best = (float("inf"), None, 0)
     for epoch in range(a.epochs):
-        picks = rng.choice(train, size=len(train), p=w)
+        picks = rng.choice(train, size=per_epoch, p=w)
         total = 0.0
-        for b in range(len(train) // a.batch):
+        for b in range(per_epoch // a.batch):
             idx = np.sort(picks[b * a.batch:(b + 1) * a.batch])
             xb = np.ascontiguousarray(x[idx])
             if roll:
@@ -171,20 +195,22 @@ def main():
                 xb = np.take_along_axis(xb, cols[:, None, None, :].repeat(k, axis=2), axis=3)
             xb = torch.from_numpy(xb).to(dev)
             yb = torch.from_numpy(y[idx]).to(dev)
-            loss = F.mse_loss(net(xb).squeeze(1), yb)
+            loss = loss_fn(net(xb).squeeze(1), yb)
             opt.zero_grad()
             loss.backward()
             opt.step()
             sched.step()
             total += loss.item()
-        mse, zero, fp = evaluate()
-        logging.info("epoch %d: train loss %.5f, val MSE %.5f (all-zero %.5f, of it on s=0 rows %.5f), %.0f s",
-                     epoch + 1, total / max(1, len(train) // a.batch), mse, zero, fp, time.time() - t0)
-        if mse < best[0]:
-            best = (mse, {k: v.detach().clone() for k, v in net.state_dict().items()}, epoch + 1)
-    # Early stopping: keep the epoch with the lowest validation error.
+        m = evaluate()
+        logging.info("epoch %d: train loss %.5f, val MSE %.5f (all-zero %.5f, of it on s=0 rows %.5f), "
+                     "val L1 %.5f, recall %.3f at FPR %.4f, %.0f s",
+                     epoch + 1, total / max(1, per_epoch // a.batch), m["mse"], m["zero"], m["fp"],
+                     m["l1"], m["recall"], m["fpr"], time.time() - t0)
+        if m[a.loss] < best[0]:
+            best = (m[a.loss], {k: v.detach().clone() for k, v in net.state_dict().items()}, epoch + 1)
+    # Early stopping: keep the epoch with the lowest validation loss.
     net.load_state_dict(best[1])
-    logging.info("keeping epoch %d (val MSE %.5f)", best[2], best[0])
+    logging.info("keeping epoch %d (val %s %.5f)", best[2], a.loss, best[0])
 
     net.eval().cpu()
     os.makedirs(a.models, exist_ok=True)
@@ -194,7 +220,7 @@ def main():
     torch.onnx.export(net, dummy, onnx_path, input_names=[in_name], output_names=["sharpness"],
                       dynamic_axes={in_name: {0: "n"}, "sharpness": {0: "n"}}, opset_version=20, dynamo=False)
     # Golden rows: 16 validation rows spread over the held-out set.
-    gin = np.ascontiguousarray(x[val[::max(1, n_val // 16)][:16]]).astype(np.float32)
+    gin = np.ascontiguousarray(xval[val[::max(1, n_val // 16)][:16]]).astype(np.float32)
     with torch.no_grad():
         gout = net(torch.from_numpy(gin)).numpy().astype(np.float32)
     np.save(os.path.join(a.models, a.name + ".golden.in.npy"), gin)
@@ -203,7 +229,8 @@ def main():
     manifest_path = os.path.join(a.models, "manifest.json")
     manifest = json.load(open(manifest_path)) if os.path.exists(manifest_path) else {"models": []}
     manifest["models"] = [m for m in manifest["models"] if m["name"] != a.name]
-    mse, zero, _ = evaluate()
+    m = evaluate()
+    mse, zero = m["mse"], m["zero"]
     manifest["models"].append({
         "name": a.name,
         "version": VERSION,
@@ -219,12 +246,19 @@ def main():
         "dataset_spec": repo_relative_spec(meta["spec"]),
         "seed": a.seed,
         "epochs": a.epochs,
+        "rows_per_epoch": per_epoch,
+        "batch": a.batch,
+        "lr": a.lr,
         "best_epoch": best[2],
         "weight_decay": a.weight_decay,
         "val_sources": a.val_source,
         "pos_weight": a.pos_weight,
+        "loss": a.loss,
+        "width": a.width,
+        "val_dataset_id": vmeta["dataset_id"] if a.val_data else None,
         "golden": {"input": a.name + ".golden.in.npy", "output": a.name + ".golden.out.npy"},
-        "metrics": {"val_mse": mse, "val_mse_all_zero": zero},
+        "metrics": {"val_mse": mse, "val_mse_all_zero": zero, "val_l1": m["l1"],
+                    "val_recall": m["recall"], "val_fpr": m["fpr"]},
     })
     with open(manifest_path, "w") as f:
         json.dump(manifest, f, indent=2)
@@ -237,7 +271,18 @@ def repo_relative_spec(spec):
     """The dataset spec with mesh paths relative to the repository, so the manifest names no machine."""
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     out = dict(spec)
-    out["meshes"] = [os.path.relpath(os.path.abspath(m), root) for m in spec.get("meshes", [])]
+    meshes = [os.path.abspath(m) for m in spec.get("meshes", [])]
+    if len(meshes) > 20:
+        # A generated split (--mesh-dir): name the folders and their parts, not every file.
+        dirs = {}
+        for m in meshes:
+            dirs.setdefault(os.path.dirname(m), []).append(os.path.basename(m))
+        out["meshes"] = []
+        out["mesh_dirs"] = [{"dir": os.path.relpath(d, root) if d.startswith(root) else d,
+                             "parts": len(v), "first": min(v), "last": max(v)}
+                            for d, v in sorted(dirs.items())]
+    else:
+        out["meshes"] = [os.path.relpath(m, root) for m in meshes]
     return out
 
 

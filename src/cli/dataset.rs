@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use super::args::check_counts;
 use super::CliError;
 use crate::core::progress::Progress;
-use crate::data::dataset::{self, DatasetSpec};
+use crate::data::dataset::{self, DatasetSpec, ScanSpec};
 use crate::local::representation::{Kind as Representation, Spec};
 
 /// Dataset purposes.
@@ -58,6 +58,22 @@ pub struct Args {
     /// Also every `.obj` mesh in this folder, in name order (a training/cadgen split).
     #[arg(long, value_name = "DIR")]
     mesh_dir: Vec<PathBuf>,
+    /// Scanner-like clouds: σ drawn per cloud from LO..HI (in δ of the clean samples) instead
+    /// of the `--noise` levels.
+    #[arg(long, value_name = "LO,HI", value_delimiter = ',')]
+    noise_range: Option<Vec<f32>>,
+    /// Scan mode: clouds per source, alternating area-uniform and Poisson-disk.
+    #[arg(long, default_value_t = 2, requires = "noise_range")]
+    clouds: usize,
+    /// Scan mode: share of points moved 2δ–8δ off the surface (stray returns).
+    #[arg(long, default_value_t = 0.0, requires = "noise_range")]
+    outliers: f32,
+    /// Scan mode: depth of a smooth density ramp over each part, in [0, 1).
+    #[arg(long, default_value_t = 0.0, requires = "noise_range")]
+    jitter: f32,
+    /// Leave out the synthetic training shapes (meshes only).
+    #[arg(long)]
+    no_synthetic: bool,
 }
 
 /// The `--mesh` files, then each `--mesh-dir`'s `.obj` files in name order.
@@ -101,8 +117,47 @@ pub fn run(a: Args, progress: &Progress) -> Result<(), CliError> {
             "--sorted applies to --representation normal-angles only".into(),
         ));
     }
-    check_counts(a.points, a.noise.iter().copied().fold(0.0, f32::max))?;
+    let scan = match &a.noise_range {
+        None => None,
+        Some(r) => {
+            let [lo, hi] = r[..] else {
+                return Err(CliError::Usage(format!(
+                    "--noise-range takes two values LO,HI (got {r:?}), e.g. --noise-range 0,3"
+                )));
+            };
+            if !(0.0 <= lo && lo <= hi && hi <= 10.0) {
+                return Err(CliError::Usage(format!(
+                    "--noise-range {lo},{hi}: use 0 <= LO <= HI <= 10 (in δ)"
+                )));
+            }
+            if a.clouds == 0
+                || !(0.0..=0.5).contains(&a.outliers)
+                || !(0.0..1.0).contains(&a.jitter)
+            {
+                return Err(CliError::Usage(format!(
+                    "--clouds {} --outliers {} --jitter {}: use clouds >= 1, outliers in [0, 0.5], jitter in [0, 1)",
+                    a.clouds, a.outliers, a.jitter
+                )));
+            }
+            Some(ScanSpec {
+                clouds: a.clouds,
+                noise: (lo, hi),
+                outliers: a.outliers,
+                jitter: a.jitter,
+            })
+        }
+    };
+    let top = scan.map_or_else(
+        || a.noise.iter().copied().fold(0.0, f32::max),
+        |s| s.noise.1,
+    );
+    check_counts(a.points, top)?;
     let meshes = meshes(&a)?;
+    if a.no_synthetic && meshes.is_empty() {
+        return Err(CliError::Usage(
+            "--no-synthetic leaves no sources: add --mesh or --mesh-dir".into(),
+        ));
+    }
     let spec = DatasetSpec {
         representation: a.representation,
         sorted: a.sorted,
@@ -113,6 +168,8 @@ pub fn run(a: Args, progress: &Progress) -> Result<(), CliError> {
         size,
         seed: a.seed,
         meshes,
+        scan,
+        synthetic: !a.no_synthetic,
     };
     let meta = dataset::write(&spec, &a.output, progress)?;
     println!(

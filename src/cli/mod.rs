@@ -7,6 +7,7 @@ mod convert;
 mod dataset;
 mod edges;
 mod eval;
+mod eval_sharpness;
 mod info;
 mod normals;
 #[cfg(feature = "service")]
@@ -129,6 +130,9 @@ pub enum Command {
     Probe(probe::Args),
     /// D2M, Hausdorff and Chamfer distance against a reference mesh (§6.2).
     Eval(eval::Args),
+    /// Score sharpness fields against exact feature curves: recall and FPR at s ≥ 0.75, RMSE,
+    /// SSE ratio, per shape and noise level, models and the PCA baseline side by side.
+    EvalSharpness(eval_sharpness::Args),
     /// Draw the cloud as a PNG, coloured by sharpness, patch, edge, normal, height or D2M.
     Render(render::Args),
 }
@@ -169,6 +173,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Command::Shapes(a) => shapes::run(a),
         Command::Probe(a) => probe::run(a),
         Command::Eval(a) => eval::run(a, &progress),
+        Command::EvalSharpness(a) => eval_sharpness::run(a, &progress),
         Command::Render(a) => render::run(a, &progress),
     }
 }

@@ -114,6 +114,27 @@ pub fn compute(positions: &[Vec3], tree: &KdTree, k: usize, progress: &Progress)
     normals
 }
 
+/// PCA normals over `k` neighbours, each flipped to agree with `reference` (normals from a
+/// scanner or a mesh): what a model trained on PCA normals must see, in the input's orientation.
+pub fn pca_toward(
+    positions: &[Vec3],
+    tree: &KdTree,
+    k: usize,
+    reference: &[Vec3],
+    progress: &Progress,
+) -> Vec<Vec3> {
+    let k = k.max(3);
+    progress.map_indexed(positions.len(), "normals: PCA", |i| {
+        let nb = tree.knn(positions[i], k);
+        let n = pca_normal(positions, nb.iter().map(|(j, _)| *j));
+        if n.dot(reference[i]) < 0.0 {
+            -n
+        } else {
+            n
+        }
+    })
+}
+
 /// Flips normals to agree along a minimum spanning tree of the symmetric k-NN graph, whose
 /// edge weight is 1 − |nᵢ·nⱼ|. Each component starts at its highest point, facing +z.
 pub fn orient(positions: &[Vec3], knn: &[Vec<u32>], normals: &mut [Vec3]) {

@@ -82,20 +82,24 @@ pub fn poisson_select(cand: &[Vec3], area: f64, n: usize, seed: u64) -> Vec<usiz
     // Densest packing: each disk of radius r/2 covers ~ (√3/2) r² of area.
     let r0 = (area / (n.max(1) as f64 * 3f64.sqrt() / 2.0)).sqrt() as f32;
     let (mut lo, mut hi) = (r0 * 0.3, r0 * 1.2);
-    let mut best = dart_throw(cand, lo);
+    // The throw at the smallest radius keeps nearly every candidate and is the dearest; it is
+    // needed only when no larger radius gives n.
+    let mut best = None;
     for _ in 0..12 {
         let mid = 0.5 * (lo + hi);
         let kept = dart_throw(cand, mid);
         if kept.len() >= n {
             lo = mid;
-            best = kept;
-            if best.len() <= n + n / 33 {
+            let done = kept.len() <= n + n / 33;
+            best = Some(kept);
+            if done {
                 break;
             }
         } else {
             hi = mid;
         }
     }
+    let mut best = best.unwrap_or_else(|| dart_throw(cand, lo));
     let mut rng = run_rng(seed ^ 0x5eed);
     if best.len() > n {
         best.shuffle(&mut rng);
@@ -152,6 +156,70 @@ pub fn add_normal_noise(cloud: &mut PointCloud, sigma: f32, seed: u64) {
     }
 }
 
+/// Keeps each point with probability 1 − `jitter`·(½ + ½ sin(2π u·p/λ + φ)): a smooth density
+/// ramp (a plane wave of random direction u, wavelength λ of ¼–1 bounding-box diagonal), as a
+/// scanner's density drifts over a part. `jitter` in [0, 1); keeps about 1 − jitter/2 of the points.
+pub fn thin_by_density(cloud: &PointCloud, jitter: f32, seed: u64) -> PointCloud {
+    if jitter <= 0.0 || cloud.is_empty() {
+        return cloud.clone();
+    }
+    let mut rng = run_rng(seed ^ 0xd3e5);
+    let (lo, hi) = cloud.positions.iter().fold(
+        (Vec3::splat(f32::MAX), Vec3::splat(f32::MIN)),
+        |(a, b), p| (a.min(*p), b.max(*p)),
+    );
+    let diag = (hi - lo).length().max(1e-12);
+    let u = loop {
+        let v = Vec3::new(
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+        );
+        if (1e-3..=1.0).contains(&v.length_squared()) {
+            break v.normalize();
+        }
+    };
+    let wavelength = diag * rng.random_range(0.25f32..1.0);
+    let phase = rng.random_range(0.0..std::f32::consts::TAU);
+    let j = jitter.min(0.99);
+    let keep: Vec<usize> = (0..cloud.len())
+        .filter(|&i| {
+            let w = 0.5
+                + 0.5
+                    * (std::f32::consts::TAU * u.dot(cloud.positions[i]) / wavelength + phase)
+                        .sin();
+            rng.random::<f32>() < 1.0 - j * w
+        })
+        .collect();
+    subset(cloud, &keep)
+}
+
+/// Moves a `fraction` of the points (seeded choice) off the surface in a random direction by
+/// `reach.0`–`reach.1` (input units): a scanner's stray returns. Returns how many moved.
+pub fn add_outliers(cloud: &mut PointCloud, fraction: f32, reach: (f32, f32), seed: u64) -> usize {
+    let n = cloud.len();
+    let k = ((fraction.clamp(0.0, 1.0) * n as f32).round() as usize).min(n);
+    if k == 0 || reach.1 <= 0.0 {
+        return 0;
+    }
+    let mut rng = run_rng(seed ^ 0x0a71);
+    let pick = rand::seq::index::sample(&mut rng, n, k).into_vec();
+    for i in pick {
+        let dir = loop {
+            let v = Vec3::new(
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+            );
+            if (1e-3..=1.0).contains(&v.length_squared()) {
+                break v.normalize();
+            }
+        };
+        cloud.positions[i] += dir * rng.random_range(reach.0..=reach.1.max(reach.0));
+    }
+    k
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -186,5 +254,33 @@ mod tests {
                 .fold(f32::MAX, f32::min)
         };
         assert!(min_nn(&p) > 5.0 * min_nn(&u));
+    }
+
+    #[test]
+    fn density_thinning_keeps_about_half_the_jitter_and_is_seeded() {
+        let m = shapes::cube(1.0);
+        let a = sample_uniform(&m, 20_000, 3);
+        let t = thin_by_density(&a, 0.6, 9);
+        assert_eq!(t, thin_by_density(&a, 0.6, 9));
+        let kept = t.len() as f32 / a.len() as f32;
+        // 1 − 0.6/2 = 0.7 on average over a plane wave; a part holds only some periods.
+        assert!((0.45..0.95).contains(&kept), "{kept}");
+        assert_eq!(thin_by_density(&a, 0.0, 9).len(), a.len());
+    }
+
+    #[test]
+    fn outliers_move_the_requested_share_by_the_requested_reach() {
+        let m = shapes::cube(1.0);
+        let mut a = sample_uniform(&m, 10_000, 4);
+        let before = a.positions.clone();
+        assert_eq!(add_outliers(&mut a, 0.02, (0.1, 0.3), 5), 200);
+        let moved: Vec<f32> = before
+            .iter()
+            .zip(&a.positions)
+            .map(|(p, q)| p.distance(*q))
+            .filter(|d| *d > 0.0)
+            .collect();
+        assert_eq!(moved.len(), 200);
+        assert!(moved.iter().all(|d| (0.0999..=0.3001).contains(d)));
     }
 }

@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 
 use rand::seq::index::sample;
 use rand::Rng;
+use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::core::cloud::PointCloud;
@@ -60,6 +61,30 @@ pub struct DatasetSpec {
     /// CAD meshes added to the synthetic shapes; one with `NAME.curves.ply` beside it takes its
     /// ground truth from those curves, others from dihedral angles over 30°.
     pub meshes: Vec<PathBuf>,
+    /// Scanner-like clouds instead of the fixed noise levels (left out of the JSON when unset).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub scan: Option<ScanSpec>,
+    /// Include the synthetic training shapes (left out of the JSON when true).
+    #[serde(skip_serializing_if = "is_true")]
+    pub synthetic: bool,
+}
+
+/// Scanner-like sampling: per source, `clouds` clouds alternating area-uniform and Poisson-disk,
+/// each with its own noise σ, density ramp and stray returns.
+#[derive(Debug, Clone, Copy, Serialize, PartialEq)]
+pub struct ScanSpec {
+    /// Clouds per source.
+    pub clouds: usize,
+    /// Range σ is drawn from uniformly per cloud, in δ of the clean samples.
+    pub noise: (f32, f32),
+    /// Share of points moved 2δ–8δ off the surface.
+    pub outliers: f32,
+    /// Density ramp depth in [0, 1) (see `sampling::thin_by_density`).
+    pub jitter: f32,
+}
+
+fn is_true(b: &bool) -> bool {
+    *b
 }
 
 fn is_heightmap(k: &Kind) -> bool {
@@ -122,41 +147,134 @@ struct Source {
     segments: bool,
 }
 
-fn sources(spec: &DatasetSpec, method: SampleMethod, seed: u64) -> Result<Vec<Source>, IoError> {
+/// A source before it is sampled: a synthetic shape or a mesh file.
+#[derive(Clone, Copy)]
+enum SourceRef<'a> {
+    Shape(usize, Shape),
+    Mesh(usize, &'a Path),
+}
+
+fn source_refs(spec: &DatasetSpec) -> Vec<SourceRef<'_>> {
+    let shapes = TRAINING_SHAPES
+        .iter()
+        .enumerate()
+        .filter(|_| spec.synthetic)
+        .map(|(i, s)| SourceRef::Shape(i, *s));
+    let meshes = spec
+        .meshes
+        .iter()
+        .enumerate()
+        .map(|(i, p)| SourceRef::Mesh(i, p.as_path()));
+    shapes.chain(meshes).collect()
+}
+
+/// Samples one source with `n` points by `method` (the clean cloud and its features).
+fn load(
+    r: SourceRef,
+    n: usize,
+    method: SampleMethod,
+    seed: u64,
+    jitter: f32,
+) -> Result<Source, IoError> {
+    // A density ramp thins about jitter/2 of the samples; draw more so the count holds.
+    let draw = if jitter > 0.0 {
+        (n as f32 / (1.0 - jitter.min(0.99) / 2.0)).ceil() as usize
+    } else {
+        n
+    };
+    let mut src = match r {
+        SourceRef::Shape(i, shape) => {
+            let (clean, features) =
+                synth::sample_shape_with(shape, draw, seed ^ (i as u64 * 0x9e37), method);
+            Source {
+                name: format!("{shape:?}").to_lowercase(),
+                clean,
+                features,
+                segments: false,
+            }
+        }
+        SourceRef::Mesh(i, path) => {
+            let mesh: TriMesh = crate::io::read_mesh(path)?;
+            let s = seed ^ ((100 + i) as u64 * 0x9e37);
+            let clean = sampling::sample_mesh(&mesh, draw, s, method);
+            let features = match curves_beside(path) {
+                Some(curves) => crate::io::read_curves(&curves)?
+                    .into_iter()
+                    .map(|[p, q]| synth::Feature::Segment(p, q))
+                    .collect(),
+                None => synth::mesh_features(&mesh, synth::DIHEDRAL_DEGREES),
+            };
+            let name = path.file_name().map_or_else(
+                || path.display().to_string(),
+                |n| n.to_string_lossy().into_owned(),
+            );
+            Source {
+                name,
+                clean,
+                features,
+                segments: true,
+            }
+        }
+    };
+    if jitter > 0.0 {
+        src.clean = sampling::thin_by_density(&src.clean, jitter, seed);
+    }
+    Ok(src)
+}
+
+/// One cloud to sample: which source, how, with which noise, and its index among the source's
+/// clouds (it seeds the noise).
+struct Plan<'a> {
+    source: SourceRef<'a>,
+    key: usize,
+    method: SampleMethod,
+    noise: f32,
+    index: usize,
+}
+
+/// The clouds of the dataset in row order. Fixed noise levels keep the order datasets have
+/// always had (method, then source, then noise); scan mode goes source by source.
+fn plans(spec: &DatasetSpec) -> Vec<Plan<'_>> {
+    let refs = source_refs(spec);
+    let methods = [SampleMethod::Uniform, SampleMethod::Poisson];
     let mut out = Vec::new();
-    for (i, shape) in TRAINING_SHAPES.iter().enumerate() {
-        let (clean, features) =
-            synth::sample_shape_with(*shape, spec.points, seed ^ (i as u64 * 0x9e37), method);
-        out.push(Source {
-            name: format!("{shape:?}").to_lowercase(),
-            clean,
-            features,
-            segments: false,
-        });
+    match spec.scan {
+        None => {
+            for method in methods {
+                for (key, &source) in refs.iter().enumerate() {
+                    for (index, &noise) in spec.noise.iter().enumerate() {
+                        out.push(Plan {
+                            source,
+                            key,
+                            method,
+                            noise,
+                            index,
+                        });
+                    }
+                }
+            }
+        }
+        Some(scan) => {
+            for (key, &source) in refs.iter().enumerate() {
+                for index in 0..scan.clouds {
+                    let mut rng = point_rng(spec.seed ^ 0x5ca9, (key * 1024 + index) as u64);
+                    let (lo, hi) = scan.noise;
+                    out.push(Plan {
+                        source,
+                        key,
+                        method: methods[index % 2],
+                        noise: if hi > lo {
+                            rng.random_range(lo..=hi)
+                        } else {
+                            lo
+                        },
+                        index,
+                    });
+                }
+            }
+        }
     }
-    for (i, path) in spec.meshes.iter().enumerate() {
-        let mesh: TriMesh = crate::io::read_mesh(path)?;
-        let s = seed ^ ((100 + i) as u64 * 0x9e37);
-        let clean = sampling::sample_mesh(&mesh, spec.points, s, method);
-        let features = match curves_beside(path) {
-            Some(curves) => crate::io::read_curves(&curves)?
-                .into_iter()
-                .map(|[p, q]| synth::Feature::Segment(p, q))
-                .collect(),
-            None => synth::mesh_features(&mesh, synth::DIHEDRAL_DEGREES),
-        };
-        let name = path.file_name().map_or_else(
-            || path.display().to_string(),
-            |n| n.to_string_lossy().into_owned(),
-        );
-        out.push(Source {
-            name,
-            clean,
-            features,
-            segments: true,
-        });
-    }
-    Ok(out)
+    out
 }
 
 /// `NAME.curves.ply` beside the mesh `NAME.EXT` (training/cadgen writes one per part): exact
@@ -177,84 +295,126 @@ pub struct Rows {
     pub r: Vec<f32>,
 }
 
-/// Builds the dataset in memory.
+/// Rows and source record of one cloud.
+type CloudRows = (Vec<f32>, Vec<f32>, Vec<f32>, SourceInfo);
+
+/// Builds the dataset in memory. Sources are sampled in parallel; rows keep the plan order, so
+/// the result does not depend on the thread count.
 pub fn build(spec: &DatasetSpec, progress: &Progress) -> Result<(Rows, Vec<SourceInfo>), IoError> {
+    let plans = plans(spec);
+    // Plans of one source with one sampling seed run together and share the sample.
+    let seed_of = |p: &Plan| {
+        spec.seed ^ (p.method as u64 + 1) ^ (p.index as u64 * 0x51ed * spec.scan.is_some() as u64)
+    };
+    let mut groups: Vec<std::ops::Range<usize>> = Vec::new();
+    for (i, p) in plans.iter().enumerate() {
+        match groups.last_mut() {
+            Some(g)
+                if {
+                    let q = &plans[g.start];
+                    q.key == p.key && seed_of(q) == seed_of(p)
+                } =>
+            {
+                g.end = i + 1
+            }
+            _ => groups.push(i..i + 1),
+        }
+    }
+    let done = std::sync::atomic::AtomicUsize::new(0);
+    let per_group: Vec<Result<Vec<CloudRows>, IoError>> = groups
+        .par_iter()
+        .map(|g| {
+            if progress.is_cancelled() {
+                return Ok(Vec::new());
+            }
+            let first = &plans[g.start];
+            let jitter = spec.scan.map_or(0.0, |s| s.jitter);
+            let src = load(
+                first.source,
+                spec.points,
+                first.method,
+                seed_of(first),
+                jitter,
+            )?;
+            let out = g
+                .clone()
+                .map(|pi| cloud_rows(spec, &src, &plans[pi], pi))
+                .collect();
+            let d = done.fetch_add(g.len(), std::sync::atomic::Ordering::Relaxed) + g.len();
+            progress.report("dataset: clouds", d as f32 / plans.len().max(1) as f32);
+            Ok(out)
+        })
+        .collect();
     let mut rows = Rows::default();
     let mut infos = Vec::new();
-    let repr = spec.representation();
-    for (m, method) in [SampleMethod::Uniform, SampleMethod::Poisson]
-        .into_iter()
-        .enumerate()
-    {
-        for src in sources(spec, method, spec.seed ^ (m as u64 + 1))? {
-            for (ni, &noise) in spec.noise.iter().enumerate() {
-                let mut cloud = src.clean.clone();
-                let d_clean = synth::attach_ground_truth(&mut cloud, &src.features, src.segments);
-                let gt = cloud
-                    .attribute_f32("sharpness_gt")
-                    .map(<[f32]>::to_vec)
-                    .unwrap_or_default();
-                let cseed = spec.seed
-                    ^ point_rng(spec.seed, (infos.len() * 31 + ni) as u64).random::<u64>();
-                sampling::add_normal_noise(&mut cloud, noise * d_clean, cseed);
-                // Inference sees noisy points with PCA normals and δ measured on them.
-                let tree = KdTree::new(&cloud.positions);
-                let nrm = normals::compute(
-                    &cloud.positions,
-                    &tree,
-                    normals::DEFAULT_K,
-                    &Progress::hidden(),
-                );
-                let d_in = delta(&cloud.positions, &tree);
-                let take = spec.per_cloud.min(cloud.len());
-                let mut pick = sample(&mut run_rng(cseed), cloud.len(), take).into_vec();
-                pick.sort_unstable();
-                let first = rows.y.len();
-                let c = Cloud {
-                    positions: &cloud.positions,
-                    normals: &nrm,
-                    tree: &tree,
-                    delta: d_in,
-                };
-                let surface = c.surface();
-                let maps: Vec<(Vec<f32>, f32)> =
-                    progress.map_indexed(pick.len(), "dataset: rows", |j| {
-                        let i = pick[j];
-                        let mut rng = point_rng(cseed, i as u64);
-                        let rad = rng.random_range(spec.radius.0..=spec.radius.1);
-                        let angle = rng.random_range(0.0..std::f32::consts::TAU);
-                        let mut out = vec![0f32; repr.len()];
-                        representation::build_into(
-                            &repr,
-                            &c,
-                            &surface,
-                            i,
-                            rad,
-                            angle,
-                            cseed,
-                            &mut representation::Scratch::default(),
-                            &mut out,
-                        );
-                        (out, rad)
-                    });
-                for ((map, rad), &i) in maps.into_iter().zip(&pick) {
-                    rows.x.extend(map);
-                    rows.y.push(gt[i]);
-                    rows.r.push(rad);
-                }
-                infos.push(SourceInfo {
-                    source: src.name.clone(),
-                    noise,
-                    method: format!("{method:?}").to_lowercase(),
-                    delta_clean: d_clean,
-                    delta_input: d_in,
-                    first,
-                    rows: rows.y.len() - first,
-                });
-            }
+    for g in per_group {
+        for (x, y, r, mut info) in g? {
+            info.first = rows.y.len();
+            rows.x.extend(x);
+            rows.y.extend(y);
+            rows.r.extend(r);
+            infos.push(info);
         }
     }
     Ok((rows, infos))
+}
+
+/// The rows of plan `pi` (the `pi`-th cloud of the dataset) from the sampled source `src`.
+fn cloud_rows(spec: &DatasetSpec, src: &Source, plan: &Plan, pi: usize) -> CloudRows {
+    let repr = spec.representation();
+    let outliers = spec.scan.map_or(0.0, |s| s.outliers);
+    let mut cloud = src.clean.clone();
+    let d_clean = synth::attach_ground_truth(&mut cloud, &src.features, src.segments);
+    let gt = cloud
+        .attribute_f32("sharpness_gt")
+        .map(<[f32]>::to_vec)
+        .unwrap_or_default();
+    let cseed = spec.seed ^ point_rng(spec.seed, (pi * 31 + plan.index) as u64).random::<u64>();
+    sampling::add_normal_noise(&mut cloud, plan.noise * d_clean, cseed);
+    sampling::add_outliers(&mut cloud, outliers, (2.0 * d_clean, 8.0 * d_clean), cseed);
+    // Inference sees noisy points with PCA normals and δ measured on them.
+    let tree = KdTree::new(&cloud.positions);
+    let nrm = normals::compute(
+        &cloud.positions,
+        &tree,
+        normals::DEFAULT_K,
+        &Progress::hidden(),
+    );
+    let d_in = delta(&cloud.positions, &tree);
+    let take = spec.per_cloud.min(cloud.len());
+    let mut pick = sample(&mut run_rng(cseed), cloud.len(), take).into_vec();
+    pick.sort_unstable();
+    let c = Cloud {
+        positions: &cloud.positions,
+        normals: &nrm,
+        tree: &tree,
+        delta: d_in,
+    };
+    let surface = c.surface();
+    let mut x = vec![0f32; pick.len() * repr.len()];
+    let mut r = vec![0f32; pick.len()];
+    x.par_chunks_mut(repr.len().max(1))
+        .zip(r.par_iter_mut())
+        .zip(pick.par_iter())
+        .for_each(|((row, rad), &i)| {
+            let mut rng = point_rng(cseed, i as u64);
+            *rad = rng.random_range(spec.radius.0..=spec.radius.1);
+            let angle = rng.random_range(0.0..std::f32::consts::TAU);
+            // A fresh scratch per row: the radial grids cache MLS state between calls.
+            let s = &mut representation::Scratch::default();
+            representation::build_into(&repr, &c, &surface, i, *rad, angle, cseed, s, row);
+        });
+    let y = pick.iter().map(|&i| gt[i]).collect();
+    let info = SourceInfo {
+        source: src.name.clone(),
+        noise: plan.noise,
+        method: format!("{:?}", plan.method).to_lowercase(),
+        delta_clean: d_clean,
+        delta_input: d_in,
+        first: 0,
+        rows: pick.len(),
+    };
+    (x, y, r, info)
 }
 
 fn dataset_id(spec: &DatasetSpec) -> String {
@@ -322,6 +482,8 @@ mod tests {
             size: 32,
             seed: 3,
             meshes: vec![],
+            scan: None,
+            synthetic: true,
         };
         let (a, infos) = build(&spec, &Progress::hidden()).unwrap();
         assert_eq!(a.y.len(), 8 * 2 * 2 * 50);
@@ -349,6 +511,8 @@ mod tests {
             size: 12,
             seed: 5,
             meshes: vec![],
+            scan: None,
+            synthetic: true,
         };
         let (a, _) = build(&spec, &Progress::hidden()).unwrap();
         assert_eq!(a.x.len(), a.y.len() * 144);
@@ -380,5 +544,51 @@ mod tests {
             })
         );
         assert!(dataset_id(&spec).starts_with("na-v"));
+    }
+
+    #[test]
+    fn scan_mode_draws_each_clouds_noise_in_range_and_is_deterministic() {
+        let spec = DatasetSpec {
+            representation: Kind::Heightmap,
+            sorted: false,
+            points: 2000,
+            per_cloud: 20,
+            noise: vec![],
+            radius: (4.0, 8.0),
+            size: 16,
+            seed: 7,
+            meshes: vec![],
+            scan: Some(ScanSpec {
+                clouds: 3,
+                noise: (0.5, 2.5),
+                outliers: 0.02,
+                jitter: 0.5,
+            }),
+            synthetic: true,
+        };
+        let (a, infos) = build(&spec, &Progress::hidden()).unwrap();
+        assert_eq!(infos.len(), 8 * 3);
+        assert_eq!(a.y.len(), 8 * 3 * 20);
+        assert!(infos.iter().all(|i| (0.5..=2.5).contains(&i.noise)));
+        // Each cloud draws its own σ and alternates the sampling method.
+        assert!(infos.windows(2).any(|w| w[0].noise != w[1].noise));
+        assert_eq!(infos[0].method, "uniform");
+        assert_eq!(infos[1].method, "poisson");
+        let (b, _) = build(&spec, &Progress::hidden()).unwrap();
+        assert_eq!(a.x, b.x);
+        // The scan settings are part of the id; the defaults leave old ids alone.
+        assert_ne!(
+            dataset_id(&spec),
+            dataset_id(&DatasetSpec {
+                scan: None,
+                ..spec.clone()
+            })
+        );
+        let legacy = serde_json::to_string(&DatasetSpec {
+            scan: None,
+            ..spec.clone()
+        })
+        .unwrap();
+        assert!(!legacy.contains("scan") && !legacy.contains("synthetic"));
     }
 }

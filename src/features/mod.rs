@@ -7,3 +7,4 @@ pub mod infer;
 pub mod segment;
 pub mod sharpness;
 pub mod smooth;
+pub mod variation;

@@ -51,3 +51,67 @@ pub fn compute(
     out.resize(n, 0.0);
     Ok(out)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::core::normals;
+    use crate::core::sampling::sample_uniform;
+    use crate::core::shapes;
+    use crate::core::spatial::{delta, KdTree};
+    use crate::features::infer;
+    use glam::Vec3;
+
+    fn field(positions: &[Vec3], model: &str) -> Vec<f32> {
+        let tree = KdTree::new(positions);
+        let nrm = normals::compute(positions, &tree, normals::DEFAULT_K, &Progress::hidden());
+        let c = Cloud {
+            positions,
+            normals: &nrm,
+            tree: &tree,
+            delta: delta(positions, &tree),
+        };
+        let m = infer::cached(model).unwrap();
+        compute(&c, &m, DEFAULT_RADIUS, &Progress::hidden()).unwrap()
+    }
+
+    /// Largest sharpness on a sphere and inside a plane patch.
+    fn flat_maxima(model: &str) -> (f32, f32) {
+        let sphere = sample_uniform(&shapes::icosphere(1.0, 5), 20_000, 1).positions;
+        let s = field(&sphere, model);
+        let on_sphere = s.iter().copied().fold(0.0, f32::max);
+        // A plane patch: its open border is not a feature either, but a border looks like
+        // half a neighbourhood; the inside (beyond one radius of the border) must be flat.
+        let mut rng = crate::core::seed::run_rng(3);
+        use rand::Rng;
+        let plane: Vec<Vec3> = (0..20_000)
+            .map(|_| {
+                Vec3::new(
+                    rng.random_range(-1.0..1.0),
+                    rng.random_range(-1.0..1.0),
+                    0.0,
+                )
+            })
+            .collect();
+        let s = field(&plane, model);
+        let d = delta(&plane, &KdTree::new(&plane));
+        let inner = (1.0 - (DEFAULT_RADIUS + 1.0) * d).max(0.0);
+        let in_plane = plane
+            .iter()
+            .zip(&s)
+            .filter(|(p, _)| p.x.abs() < inner && p.y.abs() < inner)
+            .map(|(_, s)| *s)
+            .fold(0.0, f32::max);
+        (on_sphere, in_plane)
+    }
+
+    #[test]
+    fn the_generated_parts_model_keeps_a_sphere_and_the_inside_of_a_plane_below_0_1() {
+        let (sphere, plane) = flat_maxima("sharpness-hm-cadgen");
+        assert!(sphere < 0.1, "sphere: max sharpness {sphere}");
+        assert!(plane < 0.1, "plane: max sharpness {plane} inside");
+        // The default model does not yet (0.22 on the sphere when this was written).
+        let (sphere, plane) = flat_maxima(DEFAULT_MODEL);
+        eprintln!("{DEFAULT_MODEL}: sphere {sphere}, plane {plane}");
+    }
+}

@@ -216,3 +216,29 @@ def generate(seed: int, points: int = 30_000, angle_deg: float = 30.0, tolerance
     t = np.array(tris, dtype=np.int64)
     curves = sharp_curves(part, delta, angle_deg)
     return Part(seed=seed, vertices=v, triangles=t, curves=curves, delta=delta, recipe=recipe)
+
+
+def halfpipe(seed: int, points: int = 30_000, angle_deg: float = 30.0, tolerance: float | None = None) -> Part:
+    """A block with one cylindrical groove along x: the half-pipe family of thesis §3.1.5 with a
+    random groove radius (2-16 delta) and rim angle (40-90 degrees, 90 = a half cylinder). The
+    rims are the only sharp curves; the groove floor is smooth and curved."""
+    from build123d import Box, Cylinder, Pos, Rot
+
+    rng = np.random.default_rng(seed)
+    length, width, height = 100.0, float(rng.uniform(40, 70)), float(rng.uniform(20, 30))
+    area = 2 * (length * width + length * height + width * height)
+    delta = 0.55 * math.sqrt(area / points)
+    radius = float(rng.uniform(2, 16)) * delta
+    rim = math.radians(float(rng.uniform(40, 90)))
+    block = Box(length, width, height)
+    axis_z = height / 2 + radius * math.cos(rim)
+    groove = Pos(0, 0, axis_z) * Rot(0, 90, 0) * Cylinder(radius, length * 1.5)
+    part = block - groove
+    recipe = [{"op": "halfpipe", "length": length, "width": width, "height": height,
+               "radius_delta": radius / delta, "rim_deg": math.degrees(rim)}]
+    tol = tolerance if tolerance is not None else delta / 8
+    verts, tris = part.tessellate(tol, 0.2)
+    v = np.array([tuple(p) for p in verts], dtype=np.float64)
+    t = np.array(tris, dtype=np.int64)
+    curves = sharp_curves(part, delta, angle_deg)
+    return Part(seed=seed, vertices=v, triangles=t, curves=curves, delta=delta, recipe=recipe)

@@ -4,7 +4,8 @@ recipe (JSON); `meta.json` records the generator version, the library versions, 
 and every seed that failed.
 
 Splits are disjoint seed ranges, so they never share a shape:
-train = 1,000,000 + i, val = 2,000,000 + i, test = 3,000,000 + i.
+train = 1,000,000 + i, val = 2,000,000 + i, test = 3,000,000 + i. The `halfpipe` split
+(4,000,000 + i) holds evaluation half-pipes of random groove radius and rim angle instead.
 
     python training/cadgen/generate.py --out DIR --split train --count 2000 --jobs 2
 """
@@ -24,7 +25,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).parent))
 import cadgen  # noqa: E402
 
-SPLIT_BASE = {"train": 1_000_000, "val": 2_000_000, "test": 3_000_000}
+SPLIT_BASE = {"train": 1_000_000, "val": 2_000_000, "test": 3_000_000, "halfpipe": 4_000_000}
 
 
 def write_obj(path: Path, v: np.ndarray, t: np.ndarray) -> None:
@@ -59,7 +60,8 @@ def one(job):
     out, seed, points, angle = job
     t = time.time()
     try:
-        p = cadgen.generate(seed, points=points, angle_deg=angle)
+        make = cadgen.halfpipe if seed >= SPLIT_BASE["halfpipe"] else cadgen.generate
+        p = make(seed, points=points, angle_deg=angle)
     except Exception as e:  # a rare OpenCASCADE failure: recorded, not fatal
         return seed, None, repr(e)
     name = f"{seed:07d}"
@@ -81,6 +83,46 @@ def one(job):
     return seed, info, None
 
 
+def _child(fn, job, conn) -> None:
+    conn.send(fn(job))
+    conn.close()
+
+
+def run_all(fn, jobs, n_jobs: int, timeout: float):
+    """Yields fn(job) (a (seed, info, error) triple, the seed at job[1]) for every job, each in its own forked process, `n_jobs` at a time. A rare
+    OpenCASCADE boolean or fillet never returns; such a part is killed after `timeout` seconds and
+    recorded as failed, so one shape cannot stall a split."""
+    ctx = mp.get_context("fork")
+    pending, running = list(jobs), {}
+    while pending or running:
+        while pending and len(running) < n_jobs:
+            job = pending.pop(0)
+            r, w = ctx.Pipe(duplex=False)
+            proc = ctx.Process(target=_child, args=(fn, job, w), daemon=True)
+            proc.start()
+            w.close()
+            running[proc] = (job[1], time.time(), r)
+        for proc, (seed, t0, r) in list(running.items()):
+            if r.poll(0.01):
+                try:
+                    res = r.recv()
+                except EOFError:
+                    res = (seed, None, f"worker exited with {proc.exitcode}")
+                proc.join()
+            elif not proc.is_alive():
+                proc.join()
+                res = (seed, None, f"worker exited with {proc.exitcode}")
+            elif time.time() - t0 > timeout:
+                proc.kill()
+                proc.join()
+                res = (seed, None, f"timeout after {timeout:g} s")
+            else:
+                continue
+            del running[proc]
+            r.close()
+            yield res
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", type=Path, required=True)
@@ -89,6 +131,7 @@ def main() -> None:
     ap.add_argument("--points", type=int, default=30_000, help="samples delta is chosen for")
     ap.add_argument("--angle", type=float, default=30.0, help="sharp above this normal deviation, degrees")
     ap.add_argument("--jobs", type=int, default=1)
+    ap.add_argument("--timeout", type=float, default=60.0, help="seconds before a part is given up")
     a = ap.parse_args()
     out = a.out / a.split
     out.mkdir(parents=True, exist_ok=True)
@@ -96,14 +139,14 @@ def main() -> None:
     jobs = [(out, s, a.points, a.angle) for s in seeds]
     t = time.time()
     done, failed = [], {}
-    with mp.Pool(a.jobs) as pool:
-        for seed, info, err in pool.imap(one, jobs, chunksize=4):
-            if err:
-                failed[seed] = err
-            else:
-                done.append(seed)
-            if len(done) % 100 == 0 and done:
-                print(f"{len(done)}/{len(seeds)} parts, {time.time() - t:.0f} s", flush=True)
+    for seed, info, err in run_all(one, jobs, a.jobs, a.timeout):
+        if err:
+            failed[seed] = err
+        else:
+            done.append(seed)
+        if len(done) % 100 == 0 and done and not err:
+            print(f"{len(done)}/{len(seeds)} parts, {time.time() - t:.0f} s", flush=True)
+    done.sort()
     import build123d
     import OCP
 
@@ -116,7 +159,8 @@ def main() -> None:
         "points": a.points,
         "angle_deg": a.angle,
         "parts": len(done),
-        "failed": failed,
+        "timeout_s": a.timeout,
+        "failed": {str(k): v for k, v in sorted(failed.items())},
         "seconds": round(time.time() - t, 1),
     }
     (out / "meta.json").write_text(json.dumps(meta, indent=1))

@@ -87,5 +87,38 @@ class Geometry(unittest.TestCase):
             self.assertLess(d, p.delta / 4)
 
 
+class HalfPipes(unittest.TestCase):
+    def test_a_half_pipe_has_two_straight_rims_besides_the_block_edges(self):
+        p = cadgen.halfpipe(4_000_003)
+        r = p.recipe[0]
+        self.assertTrue(2 <= r["radius_delta"] <= 16 and 40 <= r["rim_deg"] <= 90)
+        # The block's edges (the top ones cut by the groove), the arcs where the groove meets
+        # the end faces, and the two rims.
+        lengths = sorted(length(c) for c in p.curves)
+        rims = [c for c in p.curves if abs(length(c) - r["length"]) < 1e-6 and
+                np.allclose(c[:, 1], c[0, 1]) and abs(c[0, 1]) < r["width"] / 2 - 1e-6 and
+                np.allclose(c[:, 2], r["height"] / 2)]
+        self.assertEqual(len(rims), 2, lengths)
+
+
+def _slow_on_two(job):
+    import time as _t
+
+    if job[1] == 2:
+        _t.sleep(30)
+    return job[1], {"seed": job[1]}, None
+
+
+class Runner(unittest.TestCase):
+    def test_a_part_that_never_returns_is_killed_and_the_rest_finish(self):
+        import generate
+
+        jobs = [(None, s) for s in range(5)]
+        got = {seed: err for seed, _, err in generate.run_all(_slow_on_two, jobs, 2, timeout=1.0)}
+        self.assertEqual(sorted(got), [0, 1, 2, 3, 4])
+        self.assertIn("timeout", got[2])
+        self.assertTrue(all(got[s] is None for s in (0, 1, 3, 4)))
+
+
 if __name__ == "__main__":
     unittest.main()
