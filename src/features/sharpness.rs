@@ -106,12 +106,14 @@ mod tests {
     }
 
     #[test]
-    fn the_generated_parts_model_keeps_a_sphere_and_the_inside_of_a_plane_below_0_1() {
+    fn the_l1_generated_parts_model_keeps_a_sphere_and_the_inside_of_a_plane_below_0_1() {
         let (sphere, plane) = flat_maxima("sharpness-hm-cadgen");
         assert!(sphere < 0.1, "sphere: max sharpness {sphere}");
         assert!(plane < 0.1, "plane: max sharpness {plane} inside");
-        // The default model does not yet (0.22 on the sphere when this was written).
-        let (sphere, plane) = flat_maxima(DEFAULT_MODEL);
-        eprintln!("{DEFAULT_MODEL}: sphere {sphere}, plane {plane}");
+        // The others do not yet (the default: 0.22 on the sphere when this was written).
+        for model in [DEFAULT_MODEL, "sharpness-hm-cadgen-mse"] {
+            let (sphere, plane) = flat_maxima(model);
+            eprintln!("{model}: sphere {sphere}, plane {plane}");
+        }
     }
 }
