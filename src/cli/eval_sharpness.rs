@@ -10,12 +10,11 @@ use glam::Vec3;
 use serde::Serialize;
 
 use super::CliError;
-use crate::core::mesh::TriMesh;
 use crate::core::normals;
 use crate::core::progress::Progress;
 use crate::core::sampling;
 use crate::core::spatial::{delta, KdTree};
-use crate::data::dataset::curves_beside;
+use crate::data::dataset::{curves_beside, read_part};
 use crate::data::field_score::Score;
 use crate::data::synth::{self, Shape};
 use crate::features::infer::{self, Model};
@@ -230,18 +229,7 @@ pub fn run(a: Args, progress: &Progress) -> Result<(), CliError> {
     let total = (shapes.len() * a.noise.len()).max(1);
     let mut cases = Vec::new();
     for (group, path) in &shapes {
-        let mesh: TriMesh = crate::io::read_mesh(path)?;
-        let features: Vec<synth::Feature> = match curves_beside(path) {
-            Some(c) => crate::io::read_curves(&c)?
-                .into_iter()
-                .map(|[p, q]| synth::Feature::Segment(p, q))
-                .collect(),
-            None => synth::mesh_features(&mesh, synth::DIHEDRAL_DEGREES),
-        };
-        let name = path.file_name().map_or_else(
-            || path.display().to_string(),
-            |n| n.to_string_lossy().into_owned(),
-        );
+        let (mesh, features, name) = read_part(path)?;
         let seed = seed_of(&name, a.seed);
         let clean = sampling::sample_uniform(&mesh, a.points, seed);
         for &noise in &a.noise {

@@ -156,6 +156,20 @@ pub fn add_normal_noise(cloud: &mut PointCloud, sigma: f32, seed: u64) {
     }
 }
 
+/// A uniformly random unit vector (rejection from the cube).
+fn random_unit(rng: &mut impl Rng) -> Vec3 {
+    loop {
+        let v = Vec3::new(
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+        );
+        if (1e-3..=1.0).contains(&v.length_squared()) {
+            return v.normalize();
+        }
+    }
+}
+
 /// Keeps each point with probability 1 − `jitter`·(½ + ½ sin(2π u·p/λ + φ)): a smooth density
 /// ramp (a plane wave of random direction u, wavelength λ of ¼–1 bounding-box diagonal), as a
 /// scanner's density drifts over a part. `jitter` in [0, 1); keeps about 1 − jitter/2 of the points.
@@ -169,16 +183,7 @@ pub fn thin_by_density(cloud: &PointCloud, jitter: f32, seed: u64) -> PointCloud
         |(a, b), p| (a.min(*p), b.max(*p)),
     );
     let diag = (hi - lo).length().max(1e-12);
-    let u = loop {
-        let v = Vec3::new(
-            rng.random_range(-1.0..1.0),
-            rng.random_range(-1.0..1.0),
-            rng.random_range(-1.0..1.0),
-        );
-        if (1e-3..=1.0).contains(&v.length_squared()) {
-            break v.normalize();
-        }
-    };
+    let u = random_unit(&mut rng);
     let wavelength = diag * rng.random_range(0.25f32..1.0);
     let phase = rng.random_range(0.0..std::f32::consts::TAU);
     let j = jitter.min(0.99);
@@ -205,16 +210,7 @@ pub fn add_outliers(cloud: &mut PointCloud, fraction: f32, reach: (f32, f32), se
     let mut rng = run_rng(seed ^ 0x0a71);
     let pick = rand::seq::index::sample(&mut rng, n, k).into_vec();
     for i in pick {
-        let dir = loop {
-            let v = Vec3::new(
-                rng.random_range(-1.0..1.0),
-                rng.random_range(-1.0..1.0),
-                rng.random_range(-1.0..1.0),
-            );
-            if (1e-3..=1.0).contains(&v.length_squared()) {
-                break v.normalize();
-            }
-        };
+        let dir = random_unit(&mut rng);
         cloud.positions[i] += dir * rng.random_range(reach.0..=reach.1.max(reach.0));
     }
     k

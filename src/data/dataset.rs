@@ -194,20 +194,9 @@ fn load(
             }
         }
         SourceRef::Mesh(i, path) => {
-            let mesh: TriMesh = crate::io::read_mesh(path)?;
+            let (mesh, features, name) = read_part(path)?;
             let s = seed ^ ((100 + i) as u64 * 0x9e37);
             let clean = sampling::sample_mesh(&mesh, draw, s, method);
-            let features = match curves_beside(path) {
-                Some(curves) => crate::io::read_curves(&curves)?
-                    .into_iter()
-                    .map(|[p, q]| synth::Feature::Segment(p, q))
-                    .collect(),
-                None => synth::mesh_features(&mesh, synth::DIHEDRAL_DEGREES),
-            };
-            let name = path.file_name().map_or_else(
-                || path.display().to_string(),
-                |n| n.to_string_lossy().into_owned(),
-            );
             Source {
                 name,
                 clean,
@@ -275,6 +264,24 @@ fn plans(spec: &DatasetSpec) -> Vec<Plan<'_>> {
         }
     }
     out
+}
+
+/// A mesh, its sharp features (the curves beside it, else edges with dihedral angles over 30°)
+/// and its file name.
+pub fn read_part(path: &Path) -> Result<(TriMesh, Vec<synth::Feature>, String), IoError> {
+    let mesh: TriMesh = crate::io::read_mesh(path)?;
+    let features = match curves_beside(path) {
+        Some(curves) => crate::io::read_curves(&curves)?
+            .into_iter()
+            .map(|[p, q]| synth::Feature::Segment(p, q))
+            .collect(),
+        None => synth::mesh_features(&mesh, synth::DIHEDRAL_DEGREES),
+    };
+    let name = path.file_name().map_or_else(
+        || path.display().to_string(),
+        |n| n.to_string_lossy().into_owned(),
+    );
+    Ok((mesh, features, name))
 }
 
 /// `NAME.curves.ply` beside the mesh `NAME.EXT` (training/cadgen writes one per part): exact

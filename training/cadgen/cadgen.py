@@ -199,6 +199,16 @@ def sharp_curves(part, delta: float, angle_deg: float = 30.0) -> list[np.ndarray
     return out
 
 
+def _finish(part, seed: int, delta: float, recipe: list, angle_deg: float, tolerance: float | None) -> Part:
+    """Tessellates `part` to delta/8 (or `tolerance`) and takes its sharp curves."""
+    tol = tolerance if tolerance is not None else delta / 8
+    verts, tris = part.tessellate(tol, 0.2)
+    v = np.array([tuple(p) for p in verts], dtype=np.float64)
+    t = np.array(tris, dtype=np.int64)
+    curves = sharp_curves(part, delta, angle_deg)
+    return Part(seed=seed, vertices=v, triangles=t, curves=curves, delta=delta, recipe=recipe)
+
+
 def generate(seed: int, points: int = 30_000, angle_deg: float = 30.0, tolerance: float | None = None) -> Part:
     """The part of `seed`, with delta chosen so that `points` area-uniform samples cover it."""
     rng = np.random.default_rng(seed)
@@ -210,12 +220,7 @@ def generate(seed: int, points: int = 30_000, angle_deg: float = 30.0, tolerance
     # 0.55 / sqrt(density) for a Poisson process on a surface.
     delta = 0.55 * math.sqrt(part.area / points)
     part = _round_edges(part, rng, delta, recipe)
-    tol = tolerance if tolerance is not None else delta / 8
-    verts, tris = part.tessellate(tol, 0.2)
-    v = np.array([tuple(p) for p in verts], dtype=np.float64)
-    t = np.array(tris, dtype=np.int64)
-    curves = sharp_curves(part, delta, angle_deg)
-    return Part(seed=seed, vertices=v, triangles=t, curves=curves, delta=delta, recipe=recipe)
+    return _finish(part, seed, delta, recipe, angle_deg, tolerance)
 
 
 def halfpipe(seed: int, points: int = 30_000, angle_deg: float = 30.0, tolerance: float | None = None) -> Part:
@@ -236,9 +241,4 @@ def halfpipe(seed: int, points: int = 30_000, angle_deg: float = 30.0, tolerance
     part = block - groove
     recipe = [{"op": "halfpipe", "length": length, "width": width, "height": height,
                "radius_delta": radius / delta, "rim_deg": math.degrees(rim)}]
-    tol = tolerance if tolerance is not None else delta / 8
-    verts, tris = part.tessellate(tol, 0.2)
-    v = np.array([tuple(p) for p in verts], dtype=np.float64)
-    t = np.array(tris, dtype=np.int64)
-    curves = sharp_curves(part, delta, angle_deg)
-    return Part(seed=seed, vertices=v, triangles=t, curves=curves, delta=delta, recipe=recipe)
+    return _finish(part, seed, delta, recipe, angle_deg, tolerance)
