@@ -941,8 +941,9 @@ fn eval_sharpness_scores_fields_against_the_curves_side_by_side() {
             assert!(s["rmse"].as_f64().unwrap() >= 0.0);
         }
     }
-    // The cube has sharp points (about 12 edges × 2δ wide); the sphere has none.
+    // The cube has sharp points (about 12 edges × 2δ wide), all convex; the sphere has none.
     assert!(cases[0]["fields"]["pca"]["sharp"].as_u64().unwrap() > 200);
+    assert_eq!(cases[0]["fields"]["pca"]["sharp_concave"].as_u64(), Some(0));
     assert_eq!(cases[2]["fields"]["pca"]["sharp"].as_u64().unwrap(), 0);
     assert!(r["summary"]["parts"]["0"]["pca"]["recall"].is_number());
     // The half-pipe's truth is its analytic rims (a regression: it was scored as all zero).
@@ -953,6 +954,28 @@ fn eval_sharpness_scores_fields_against_the_curves_side_by_side() {
         (0.3..1.5).contains(&mean),
         "PCA half-pipe mean SSE ratio {mean}: {out}"
     );
+    // A virtual scan from three viewpoints sees the cube's edges too.
+    let scanned = f.p("scan.json");
+    ok(&[
+        "eval-sharpness",
+        "--parts",
+        &parts.to_string_lossy(),
+        "--scan-views",
+        "3",
+        "--model",
+        "pca",
+        "--points",
+        "3000",
+        "--noise",
+        "1",
+        "--json",
+        &scanned,
+    ]);
+    let r = json(&std::fs::read_to_string(&scanned).unwrap());
+    assert_eq!(r["settings"]["scan_views"].as_u64(), Some(3));
+    let s = &r["cases"][0]["fields"]["pca"];
+    assert_eq!(s["points"].as_u64(), Some(3000));
+    assert!(s["sharp"].as_u64().unwrap() > 100, "{s}");
     // A folder without parts is a usage error that says how to make one.
     let o = crease(&["eval-sharpness", "--parts", &f.root.to_string_lossy()]);
     assert_eq!(o.status.code(), Some(2));

@@ -75,6 +75,23 @@ class RadialNet(nn.Module):
         return self.head(x)
 
 
+class Rows:
+    """Rows of several datasets as one array; `rows[idx]` gathers sorted indices in order."""
+
+    def __init__(self, parts):
+        self.parts = parts
+        self.starts = np.cumsum([0] + [len(p) for p in parts])
+        self.shape = (int(self.starts[-1]),) + parts[0].shape[1:]
+
+    def __len__(self):
+        return self.shape[0]
+
+    def __getitem__(self, idx):
+        idx = np.asarray(idx)
+        which = np.searchsorted(self.starts, idx, side="right") - 1
+        return np.concatenate([self.parts[j][idx[which == j] - self.starts[j]] for j in np.unique(which)])
+
+
 def sha256(path):
     with open(path, "rb") as f:
         return hashlib.sha256(f.read()).hexdigest()
@@ -92,6 +109,8 @@ def main():
     ap.add_argument("--val-source", action="append", default=[],
                     help="hold out every row of this source (e.g. cad_round.stl) for validation; "
                          "repeatable. Without it, 5%% of the rows at random")
+    ap.add_argument("--extra-data", action="append", default=[],
+                    help="more training rows from this dataset (same representation); repeatable")
     ap.add_argument("--val-data", help="validation rows from this dataset (a split of other shapes) "
                                        "instead of rows of --data")
     ap.add_argument("--pos-weight", type=float, default=2.0,
@@ -99,6 +118,9 @@ def main():
     ap.add_argument("--loss", choices=["mse", "l1"], default="mse",
                     help="mse: the conditional mean of s; l1: its median, so s >= 0.75 (d < 1 delta) "
                          "exactly where the net finds d < 1 delta more likely than not")
+    ap.add_argument("--flip-heights", type=float, default=0.0,
+                    help="share of heightmap rows mirrored through the tangent plane (h -> -h): "
+                         "a valley becomes a ridge with the same distance to the edge")
     ap.add_argument("--width", type=int, default=16, help="channels of the first convolution")
     ap.add_argument("--rows-per-epoch", type=int, default=0,
                     help="rows drawn per epoch (default: as many as training rows)")
@@ -118,6 +140,15 @@ def main():
     meta = json.load(open(os.path.join(a.data, "meta.json")))
     x = np.load(os.path.join(a.data, "x.npy"), mmap_mode="r")
     y = np.load(os.path.join(a.data, "y.npy")).astype(np.float32)
+    extra = []
+    for d in a.extra_data:
+        em = json.load(open(os.path.join(d, "meta.json")))
+        if em["contract"] != meta["contract"]:
+            raise SystemExit(f"--extra-data {d}: its representation differs from {a.data}'s")
+        extra.append(em)
+    if extra:
+        x = Rows([x] + [np.load(os.path.join(d, "x.npy"), mmap_mode="r") for d in a.extra_data])
+        y = np.concatenate([y] + [np.load(os.path.join(d, "y.npy")).astype(np.float32) for d in a.extra_data])
     n, _, k, _ = x.shape
     rep = meta.get("representation", "heightmap")
     radial = rep != "heightmap"
@@ -193,6 +224,11 @@ def main():
                 shift = rng.integers(0, k, size=len(idx))
                 cols = (np.arange(k)[None, :] + shift[:, None]) % k
                 xb = np.take_along_axis(xb, cols[:, None, None, :].repeat(k, axis=2), axis=3)
+            if a.flip_heights > 0 and not radial:
+                # Sharpness does not depend on which side is out; occupied pixels hold h/r + 1.
+                flip = rng.random(len(idx)) < a.flip_heights
+                xb = xb.copy()
+                xb[flip] = np.where(xb[flip] > 0, 2.0 - xb[flip], 0.0)
             xb = torch.from_numpy(xb).to(dev)
             yb = torch.from_numpy(y[idx]).to(dev)
             loss = loss_fn(net(xb).squeeze(1), yb)
@@ -244,6 +280,8 @@ def main():
         "representation": dict(meta["contract"], name=rep),
         "dataset_id": meta["dataset_id"],
         "dataset_spec": repo_relative_spec(meta["spec"]),
+        "extra_datasets": [{"dataset_id": em["dataset_id"], "dataset_spec": repo_relative_spec(em["spec"])}
+                           for em in extra],
         "seed": a.seed,
         "epochs": a.epochs,
         "rows_per_epoch": per_epoch,
@@ -253,6 +291,7 @@ def main():
         "weight_decay": a.weight_decay,
         "val_sources": a.val_source,
         "pos_weight": a.pos_weight,
+        "flip_heights": a.flip_heights,
         "loss": a.loss,
         "width": a.width,
         "val_dataset_id": vmeta["dataset_id"] if a.val_data else None,

@@ -71,6 +71,10 @@ pub struct Args {
     /// Scan mode: depth of a smooth density ramp over each part, in [0, 1).
     #[arg(long, default_value_t = 0.0, requires = "noise_range")]
     jitter: f32,
+    /// Scan mode: every third cloud of a mesh is a virtual scan from this many viewpoints
+    /// (first hits of rays, noise along the rays); 0 = none.
+    #[arg(long, default_value_t = 0, requires = "noise_range")]
+    scan_views: usize,
     /// Leave out the synthetic training shapes (meshes only).
     #[arg(long)]
     no_synthetic: bool,
@@ -131,12 +135,13 @@ pub fn run(a: Args, progress: &Progress) -> Result<(), CliError> {
                 )));
             }
             if a.clouds == 0
+                || a.scan_views > 64
                 || !(0.0..=0.5).contains(&a.outliers)
                 || !(0.0..1.0).contains(&a.jitter)
             {
                 return Err(CliError::Usage(format!(
-                    "--clouds {} --outliers {} --jitter {}: use clouds >= 1, outliers in [0, 0.5], jitter in [0, 1)",
-                    a.clouds, a.outliers, a.jitter
+                    "--clouds {} --outliers {} --jitter {} --scan-views {}: use clouds >= 1, outliers in [0, 0.5], jitter in [0, 1), scan views <= 64",
+                    a.clouds, a.outliers, a.jitter, a.scan_views
                 )));
             }
             Some(ScanSpec {
@@ -144,6 +149,7 @@ pub fn run(a: Args, progress: &Progress) -> Result<(), CliError> {
                 noise: (lo, hi),
                 outliers: a.outliers,
                 jitter: a.jitter,
+                views: a.scan_views,
             })
         }
     };

@@ -10,12 +10,14 @@ use glam::Vec3;
 use serde::Serialize;
 
 use super::CliError;
+use crate::core::mesh::MeshIndex;
 use crate::core::normals;
 use crate::core::progress::Progress;
 use crate::core::sampling;
+use crate::core::scan;
 use crate::core::spatial::{delta, KdTree};
 use crate::data::dataset::{curves_beside, read_part};
-use crate::data::field_score::Score;
+use crate::data::field_score::{self, Score};
 use crate::data::synth::{self, Shape};
 use crate::features::infer::{self, Model};
 use crate::features::{sharpness, variation};
@@ -46,9 +48,13 @@ pub struct Args {
     /// Noise levels, σ in δ of the clean samples, along the true normals.
     #[arg(long, value_delimiter = ',', default_value = "0,1.5")]
     noise: Vec<f32>,
-    /// Area-uniform samples per shape.
+    /// Samples per shape (area-uniform, or hits of a virtual scan with `--scan-views`).
     #[arg(long, default_value_t = 30_000)]
     points: usize,
+    /// Sample each part and mesh by a virtual scan from this many viewpoints (first hits of
+    /// rays, noise along the rays) instead of area-uniformly; 0 = area-uniform.
+    #[arg(long, default_value_t = 0)]
+    scan_views: usize,
     /// Parts per `--parts` folder.
     #[arg(long, default_value_t = 40)]
     limit: usize,
@@ -126,10 +132,16 @@ struct Prepared {
     tree: KdTree,
     delta: f32,
     truth: Vec<f32>,
+    /// Points in valleys of the clean surface (scored apart: concave edges).
+    concave: Vec<bool>,
 }
+
+/// Neighbourhood radius of the valley test, in δ of the clean samples.
+const CONCAVE_RADIUS: f32 = 3.0;
 
 fn prepare(
     mut cloud: crate::core::cloud::PointCloud,
+    rays: Option<&[Vec3]>,
     features: &[synth::Feature],
     segments: bool,
     noise: f32,
@@ -140,7 +152,19 @@ fn prepare(
         .attribute_f32("sharpness_gt")
         .map(<[f32]>::to_vec)
         .unwrap_or_default();
-    sampling::add_normal_noise(&mut cloud, noise * d_clean, seed);
+    let concave = match &cloud.normals {
+        Some(n) => field_score::concave(
+            &cloud.positions,
+            n,
+            &KdTree::new(&cloud.positions),
+            CONCAVE_RADIUS * d_clean,
+        ),
+        None => Vec::new(),
+    };
+    match rays {
+        Some(r) => scan::add_ray_noise(&mut cloud, r, noise * d_clean, seed),
+        None => sampling::add_normal_noise(&mut cloud, noise * d_clean, seed),
+    }
     let tree = KdTree::new(&cloud.positions);
     let nrm = normals::compute(
         &cloud.positions,
@@ -156,6 +180,7 @@ fn prepare(
             tree,
             delta: d,
             truth,
+            concave,
         },
         d_clean,
     )
@@ -189,10 +214,11 @@ pub fn run(a: Args, progress: &Progress) -> Result<(), CliError> {
             "nothing to score: give --parts DIR, --mesh FILE or --half-pipe".into(),
         ));
     }
-    if !(a.radius > 0.0 && a.radius <= 50.0) || a.points < 100 {
+    if !(a.radius > 0.0 && a.radius <= 50.0) || a.points < 100 || a.scan_views > 64 {
         return Err(CliError::Usage(format!(
-            "--radius {} --points {}: use 0 < radius <= 50 (δ) and at least 100 points",
-            a.radius, a.points
+            "--radius {} --points {} --scan-views {}: use 0 < radius <= 50 (δ), at least 100 \
+             points and at most 64 views",
+            a.radius, a.points, a.scan_views
         )));
     }
     let specs = if a.model.is_empty() {
@@ -231,9 +257,27 @@ pub fn run(a: Args, progress: &Progress) -> Result<(), CliError> {
     for (group, path) in &shapes {
         let (mesh, features, name) = read_part(path)?;
         let seed = seed_of(&name, a.seed);
-        let clean = sampling::sample_uniform(&mesh, a.points, seed);
+        let (clean, rays) = if a.scan_views > 0 {
+            let index = MeshIndex::new(mesh).map_err(|e| {
+                CliError::Usage(format!(
+                    "{}: {e}; a virtual scan needs triangles",
+                    path.display()
+                ))
+            })?;
+            let s = scan::virtual_scan(&index, a.points, a.scan_views, seed);
+            (s.cloud, Some(s.rays))
+        } else {
+            (sampling::sample_uniform(&mesh, a.points, seed), None)
+        };
         for &noise in &a.noise {
-            let (p, d_clean) = prepare(clean.clone(), &features, true, noise, seed ^ 0x77);
+            let (p, d_clean) = prepare(
+                clean.clone(),
+                rays.as_deref(),
+                &features,
+                true,
+                noise,
+                seed ^ 0x77,
+            );
             let mut results = BTreeMap::new();
             for (fname, f) in &fields {
                 let t = Instant::now();
@@ -241,7 +285,7 @@ pub fn run(a: Args, progress: &Progress) -> Result<(), CliError> {
                 results.insert(
                     fname.clone(),
                     FieldResult {
-                        score: Score::of(&s, &p.truth),
+                        score: Score::split(&s, &p.truth, &p.concave),
                         seconds: t.elapsed().as_secs_f64(),
                     },
                 );
@@ -261,7 +305,7 @@ pub fn run(a: Args, progress: &Progress) -> Result<(), CliError> {
     if a.half_pipe {
         let (cloud, features) = synth::sample_shape(Shape::HalfPipe, 20_000, 1 ^ a.seed);
         // Analytic features, not segments.
-        let (p, _) = prepare(cloud, &features, false, 0.0, 1);
+        let (p, _) = prepare(cloud, None, &features, false, 0.0, 1);
         let zero: f64 = p.truth.iter().map(|t| (*t as f64).powi(2)).sum();
         for (fname, f) in &fields {
             let mut ratios = Vec::new();
@@ -316,9 +360,13 @@ pub fn run(a: Args, progress: &Progress) -> Result<(), CliError> {
     if let Some(path) = &a.json {
         let report = Report {
             settings: serde_json::json!({
-                "points": a.points, "radius": a.radius, "noise": a.noise, "seed": a.seed,
+                "points": a.points, "scan_views": a.scan_views, "radius": a.radius, "noise": a.noise, "seed": a.seed,
                 "limit": a.limit, "parts": a.parts, "meshes": a.mesh, "fields": specs,
-                "sampling": "area-uniform; noise along the true normals, sigma in delta of the clean samples",
+                "sampling": if a.scan_views > 0 {
+                    "virtual scan; noise along the view rays, sigma in delta of the clean samples"
+                } else {
+                    "area-uniform; noise along the true normals, sigma in delta of the clean samples"
+                },
                 "sharp": "s >= 0.75 (d < 1 delta)",
             }),
             summary,
@@ -336,8 +384,10 @@ fn print_summary(
     half_pipe: &BTreeMap<String, HalfPipe>,
     cases: &[CaseResult],
 ) {
-    println!("| shapes | noise (δ) | field | recall | FPR | RMSE (δ) | SSE ratio |");
-    println!("|---|---|---|---|---|---|---|");
+    println!(
+        "| shapes | noise (δ) | field | recall | FPR | RMSE (δ) | SSE ratio | recall, concave |"
+    );
+    println!("|---|---|---|---|---|---|---|---|");
     for (group, by_noise) in summary {
         for (noise, by_field) in by_noise {
             let n = cases
@@ -346,21 +396,23 @@ fn print_summary(
                 .count();
             for (f, s) in by_field {
                 println!(
-                    "| {group} ({n}) | {noise} | {f} | {:.3} | {:.4} | {:.3} | {:.3} |",
-                    s.recall, s.fpr, s.rmse, s.sse_ratio
+                    "| {group} ({n}) | {noise} | {f} | {:.3} | {:.4} | {:.3} | {:.3} | {:.3} |",
+                    s.recall, s.fpr, s.rmse, s.sse_ratio, s.recall_concave
                 );
             }
         }
     }
     if summary.contains_key("meshes") {
-        println!("\n| mesh | noise (δ) | field | recall | FPR | RMSE (δ) | SSE ratio |");
-        println!("|---|---|---|---|---|---|---|");
+        println!(
+            "\n| mesh | noise (δ) | field | recall | FPR | RMSE (δ) | SSE ratio | recall, concave |"
+        );
+        println!("|---|---|---|---|---|---|---|---|");
         for c in cases.iter().filter(|c| c.group == "meshes") {
             for (f, r) in &c.fields {
                 let s = r.score;
                 println!(
-                    "| {} | {} | {f} | {:.3} | {:.4} | {:.3} | {:.3} |",
-                    c.source, c.noise, s.recall, s.fpr, s.rmse, s.sse_ratio
+                    "| {} | {} | {f} | {:.3} | {:.4} | {:.3} | {:.3} | {:.3} |",
+                    c.source, c.noise, s.recall, s.fpr, s.rmse, s.sse_ratio, s.recall_concave
                 );
             }
         }

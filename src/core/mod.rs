@@ -1,5 +1,5 @@
 //! Geometry core: point clouds, the k-d tree and δ, normals, MLS projection, meshes with their
-//! BVH and samplers, seeded randomness, and progress with cancellation. Imports nothing above it.
+//! BVH, samplers and virtual scans, seeded randomness, and progress with cancellation. Imports nothing above it.
 
 pub mod cloud;
 pub mod distance;
@@ -9,6 +9,7 @@ pub mod mls;
 pub mod normals;
 pub mod progress;
 pub mod sampling;
+pub mod scan;
 pub mod seed;
 pub mod shapes;
 pub mod spatial;

@@ -157,7 +157,7 @@ pub fn add_normal_noise(cloud: &mut PointCloud, sigma: f32, seed: u64) {
 }
 
 /// A uniformly random unit vector (rejection from the cube).
-fn random_unit(rng: &mut impl Rng) -> Vec3 {
+pub fn random_unit(rng: &mut impl Rng) -> Vec3 {
     loop {
         let v = Vec3::new(
             rng.random_range(-1.0..1.0),

@@ -5,16 +5,18 @@
 
 use std::path::{Path, PathBuf};
 
+use glam::Vec3;
 use rand::seq::index::sample;
 use rand::Rng;
 use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::core::cloud::PointCloud;
-use crate::core::mesh::TriMesh;
+use crate::core::mesh::{MeshIndex, TriMesh};
 use crate::core::normals;
 use crate::core::progress::Progress;
 use crate::core::sampling::{self, SampleMethod};
+use crate::core::scan;
 use crate::core::seed::{point_rng, run_rng};
 use crate::core::spatial::{delta, KdTree};
 use crate::data::synth::{self, Shape};
@@ -81,6 +83,14 @@ pub struct ScanSpec {
     pub outliers: f32,
     /// Density ramp depth in [0, 1) (see `sampling::thin_by_density`).
     pub jitter: f32,
+    /// Viewpoints of a virtual scan; when > 0, every third cloud of a mesh is one (noise
+    /// along the view rays, no density ramp). Left out of the JSON when 0.
+    #[serde(skip_serializing_if = "is_zero", default)]
+    pub views: usize,
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
 }
 
 fn is_true(b: &bool) -> bool {
@@ -145,6 +155,8 @@ struct Source {
     clean: PointCloud,
     features: Vec<synth::Feature>,
     segments: bool,
+    /// View ray of each point of a virtual scan (its noise goes along them).
+    rays: Option<Vec<Vec3>>,
 }
 
 /// A source before it is sampled: a synthetic shape or a mesh file.
@@ -175,6 +187,7 @@ fn load(
     method: SampleMethod,
     seed: u64,
     jitter: f32,
+    views: usize,
 ) -> Result<Source, IoError> {
     // A density ramp thins about jitter/2 of the samples; draw more so the count holds.
     let draw = if jitter > 0.0 {
@@ -191,7 +204,24 @@ fn load(
                 clean,
                 features,
                 segments: false,
+                rays: None,
             }
+        }
+        SourceRef::Mesh(i, path) if views > 0 => {
+            let (mesh, features, name) = read_part(path)?;
+            let s = seed ^ ((100 + i) as u64 * 0x9e37);
+            let index = MeshIndex::new(mesh).map_err(|e| IoError::Malformed {
+                path: path.to_path_buf(),
+                message: format!("{e}; a virtual scan needs a mesh with non-degenerate triangles"),
+            })?;
+            let scan = scan::virtual_scan(&index, n, views, s);
+            return Ok(Source {
+                name,
+                clean: scan.cloud,
+                features,
+                segments: true,
+                rays: Some(scan.rays),
+            });
         }
         SourceRef::Mesh(i, path) => {
             let (mesh, features, name) = read_part(path)?;
@@ -202,6 +232,7 @@ fn load(
                 clean,
                 features,
                 segments: true,
+                rays: None,
             }
         }
     };
@@ -211,12 +242,13 @@ fn load(
     Ok(src)
 }
 
-/// One cloud to sample: which source, how, with which noise, and its index among the source's
-/// clouds (it seeds the noise).
+/// One cloud to sample: which source, how (a virtual scan from `views` viewpoints when > 0),
+/// with which noise, and its index among the source's clouds (it seeds the noise).
 struct Plan<'a> {
     source: SourceRef<'a>,
     key: usize,
     method: SampleMethod,
+    views: usize,
     noise: f32,
     index: usize,
 }
@@ -236,6 +268,7 @@ fn plans(spec: &DatasetSpec) -> Vec<Plan<'_>> {
                             source,
                             key,
                             method,
+                            views: 0,
                             noise,
                             index,
                         });
@@ -248,10 +281,13 @@ fn plans(spec: &DatasetSpec) -> Vec<Plan<'_>> {
                 for index in 0..scan.clouds {
                     let mut rng = point_rng(spec.seed ^ 0x5ca9, (key * 1024 + index) as u64);
                     let (lo, hi) = scan.noise;
+                    let scanned =
+                        scan.views > 0 && index % 3 == 2 && matches!(source, SourceRef::Mesh(..));
                     out.push(Plan {
                         source,
                         key,
                         method: methods[index % 2],
+                        views: if scanned { scan.views } else { 0 },
                         noise: if hi > lo {
                             rng.random_range(lo..=hi)
                         } else {
@@ -319,7 +355,7 @@ pub fn build(spec: &DatasetSpec, progress: &Progress) -> Result<(Rows, Vec<Sourc
             Some(g)
                 if {
                     let q = &plans[g.start];
-                    q.key == p.key && seed_of(q) == seed_of(p)
+                    q.key == p.key && seed_of(q) == seed_of(p) && q.views == p.views
                 } =>
             {
                 g.end = i + 1
@@ -342,6 +378,7 @@ pub fn build(spec: &DatasetSpec, progress: &Progress) -> Result<(Rows, Vec<Sourc
                 first.method,
                 seed_of(first),
                 jitter,
+                first.views,
             )?;
             let out = g
                 .clone()
@@ -377,7 +414,10 @@ fn cloud_rows(spec: &DatasetSpec, src: &Source, plan: &Plan, pi: usize) -> Cloud
         .map(<[f32]>::to_vec)
         .unwrap_or_default();
     let cseed = spec.seed ^ point_rng(spec.seed, (pi * 31 + plan.index) as u64).random::<u64>();
-    sampling::add_normal_noise(&mut cloud, plan.noise * d_clean, cseed);
+    match &src.rays {
+        Some(rays) => scan::add_ray_noise(&mut cloud, rays, plan.noise * d_clean, cseed),
+        None => sampling::add_normal_noise(&mut cloud, plan.noise * d_clean, cseed),
+    }
     sampling::add_outliers(&mut cloud, outliers, (2.0 * d_clean, 8.0 * d_clean), cseed);
     // Inference sees noisy points with PCA normals and δ measured on them.
     let tree = KdTree::new(&cloud.positions);
@@ -415,7 +455,11 @@ fn cloud_rows(spec: &DatasetSpec, src: &Source, plan: &Plan, pi: usize) -> Cloud
     let info = SourceInfo {
         source: src.name.clone(),
         noise: plan.noise,
-        method: format!("{:?}", plan.method).to_lowercase(),
+        method: if plan.views > 0 {
+            format!("scan-{}", plan.views)
+        } else {
+            format!("{:?}", plan.method).to_lowercase()
+        },
         delta_clean: d_clean,
         delta_input: d_in,
         first: 0,
@@ -570,6 +614,7 @@ mod tests {
                 noise: (0.5, 2.5),
                 outliers: 0.02,
                 jitter: 0.5,
+                views: 0,
             }),
             synthetic: true,
         };
@@ -597,5 +642,52 @@ mod tests {
         })
         .unwrap();
         assert!(!legacy.contains("scan") && !legacy.contains("synthetic"));
+    }
+
+    #[test]
+    fn every_third_cloud_of_a_mesh_is_a_virtual_scan_with_truth_from_the_curves() {
+        let dir = tempfile::tempdir().unwrap();
+        let m = crate::core::shapes::cube(1.0);
+        let mut obj = String::new();
+        for v in &m.vertices {
+            obj += &format!("v {} {} {}\n", v.x, v.y, v.z);
+        }
+        for f in &m.faces {
+            obj += &format!("f {} {} {}\n", f[0] + 1, f[1] + 1, f[2] + 1);
+        }
+        let path = dir.path().join("cube.obj");
+        std::fs::write(&path, obj).unwrap();
+        let spec = DatasetSpec {
+            representation: Kind::Heightmap,
+            sorted: false,
+            points: 3000,
+            per_cloud: 200,
+            noise: vec![],
+            radius: (4.0, 8.0),
+            size: 16,
+            seed: 3,
+            meshes: vec![path],
+            scan: Some(ScanSpec {
+                clouds: 3,
+                noise: (0.0, 0.0),
+                outliers: 0.0,
+                jitter: 0.0,
+                views: 4,
+            }),
+            synthetic: false,
+        };
+        let (rows, infos) = build(&spec, &Progress::hidden()).unwrap();
+        let methods: Vec<&str> = infos.iter().map(|i| i.method.as_str()).collect();
+        assert_eq!(methods, ["uniform", "poisson", "scan-4"]);
+        // The cube's edges (dihedral 90°) are sharp in the scan as in the samples.
+        let scan = &rows.y[infos[2].first..infos[2].first + infos[2].rows];
+        let sharp = scan.iter().filter(|&&y| y >= 0.75).count();
+        assert!(
+            sharp > 5 && sharp < scan.len() / 2,
+            "{sharp} of {}",
+            scan.len()
+        );
+        let json = serde_json::to_string(&spec).unwrap();
+        assert!(json.contains("\"views\":4"));
     }
 }

@@ -111,7 +111,11 @@ mod tests {
         assert!(sphere < 0.1, "sphere: max sharpness {sphere}");
         assert!(plane < 0.1, "plane: max sharpness {plane} inside");
         // The others do not yet (the default: 0.22 on the sphere when this was written).
-        for model in [DEFAULT_MODEL, "sharpness-hm-cadgen-mse"] {
+        for model in [
+            DEFAULT_MODEL,
+            "sharpness-hm-cadgen-mse",
+            "sharpness-hm-cadgen-flip",
+        ] {
             let (sphere, plane) = flat_maxima(model);
             eprintln!("{model}: sphere {sphere}, plane {plane}");
         }

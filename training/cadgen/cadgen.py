@@ -3,7 +3,8 @@
 A part is built from a random base (a box, an extruded random polygon, a revolved profile or a
 cylinder) and a few random operations (through holes, blind pockets, bosses, slots, steps) on
 random planar faces (drawn by area, in each face's own frame),
-then chamfers and fillets of random radius on random edges. The fillet radii are drawn in
+then chamfers and fillets of random radius on random edges. With `cuts`, one or more random
+planes also slice the part first, so its edges meet at any angle, not mostly at 90 degrees. The fillet radii are drawn in
 units of the target sampling distance delta (0.5-4 delta): they are the hard negatives,
 smooth and curved but not sharp.
 
@@ -171,6 +172,30 @@ def _faces_of(edge, faces):
     return [f for f in faces if any(e.is_same(edge) for e in f.edges())]
 
 
+def _cut(part, rng, recipe):
+    """Slices `part` by a plane of random direction that removes 10-40% of its extent along it."""
+    from build123d import Box, Plane, Pos
+
+    n = rng.normal(size=3)
+    n /= np.linalg.norm(n)
+    bb = part.bounding_box()
+    lo, hi = np.array(tuple(bb.min)), np.array(tuple(bb.max))
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    proj = corners @ n
+    keep = float(rng.uniform(0.6, 0.9))
+    origin = n * (proj.min() + keep * (proj.max() - proj.min()))
+    big = 4 * float(np.linalg.norm(hi - lo))
+    try:
+        tool = Plane(origin=tuple(origin), z_dir=tuple(n)).location * Pos(0, 0, big / 2) * Box(big, big, big)
+        new = part - tool
+    except Exception:
+        return part
+    if not new.is_valid or len(new.solids()) != 1:
+        return part
+    recipe.append({"op": "cut", "normal": n.round(4).tolist(), "keep": round(keep, 3)})
+    return new
+
+
 def sharp_curves(part, delta: float, angle_deg: float = 30.0) -> list[np.ndarray]:
     """Polylines (step delta/4) along the edges whose two faces meet above `angle_deg`."""
     faces = part.faces()
@@ -209,13 +234,19 @@ def _finish(part, seed: int, delta: float, recipe: list, angle_deg: float, toler
     return Part(seed=seed, vertices=v, triangles=t, curves=curves, delta=delta, recipe=recipe)
 
 
-def generate(seed: int, points: int = 30_000, angle_deg: float = 30.0, tolerance: float | None = None) -> Part:
-    """The part of `seed`, with delta chosen so that `points` area-uniform samples cover it."""
+def generate(seed: int, points: int = 30_000, angle_deg: float = 30.0, tolerance: float | None = None,
+             cuts: int = 0) -> Part:
+    """The part of `seed`, with delta chosen so that `points` area-uniform samples cover it;
+    `cuts` > 0 slices it by 1 to `cuts` random planes after its features (0 draws nothing, so
+    the parts of earlier splits stay the same)."""
     rng = np.random.default_rng(seed)
     recipe: list[dict] = []
     part, size = _base(rng, recipe)
     for _ in range(int(rng.integers(1, 5))):
         part = _feature(part, rng, size, recipe)
+    if cuts > 0:
+        for _ in range(int(rng.integers(1, cuts + 1))):
+            part = _cut(part, rng, recipe)
     # delta of `points` uniform samples: the median nearest-neighbour distance is about
     # 0.55 / sqrt(density) for a Poisson process on a surface.
     delta = 0.55 * math.sqrt(part.area / points)

@@ -6,6 +6,8 @@ and every seed that failed.
 Splits are disjoint seed ranges, so they never share a shape:
 train = 1,000,000 + i, val = 2,000,000 + i, test = 3,000,000 + i. The `halfpipe` split
 (4,000,000 + i) holds evaluation half-pipes of random groove radius and rim angle instead.
+`train-cut` (5,000,000 + i) is more training data whose parts are also sliced by one or two
+random planes (`cadgen.generate(cuts=2)`), for edges of every dihedral angle.
 
     python training/cadgen/generate.py --out DIR --split train --count 2000 --jobs 2
 """
@@ -25,7 +27,9 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).parent))
 import cadgen  # noqa: E402
 
-SPLIT_BASE = {"train": 1_000_000, "val": 2_000_000, "test": 3_000_000, "halfpipe": 4_000_000}
+SPLIT_BASE = {"train": 1_000_000, "val": 2_000_000, "test": 3_000_000, "halfpipe": 4_000_000,
+              "train-cut": 5_000_000}
+CUTS = {"train-cut": 2}
 
 
 def write_obj(path: Path, v: np.ndarray, t: np.ndarray) -> None:
@@ -60,8 +64,11 @@ def one(job):
     out, seed, points, angle = job
     t = time.time()
     try:
-        make = cadgen.halfpipe if seed >= SPLIT_BASE["halfpipe"] else cadgen.generate
-        p = make(seed, points=points, angle_deg=angle)
+        split = max((b, k) for k, b in SPLIT_BASE.items() if b <= seed)[1]
+        if split == "halfpipe":
+            p = cadgen.halfpipe(seed, points=points, angle_deg=angle)
+        else:
+            p = cadgen.generate(seed, points=points, angle_deg=angle, cuts=CUTS.get(split, 0))
     except Exception as e:  # a rare OpenCASCADE failure: recorded, not fatal
         return seed, None, repr(e)
     name = f"{seed:07d}"
@@ -137,6 +144,10 @@ def main() -> None:
     out.mkdir(parents=True, exist_ok=True)
     seeds = [SPLIT_BASE[a.split] + i for i in range(a.count)]
     jobs = [(out, s, a.points, a.angle) for s in seeds]
+    # Import OpenCASCADE once here: each part runs in a forked child, which would otherwise
+    # import it again (about 5 s a part).
+    import build123d  # noqa: F401
+
     t = time.time()
     done, failed = [], {}
     for seed, info, err in run_all(one, jobs, a.jobs, a.timeout):
@@ -158,6 +169,7 @@ def main() -> None:
         "seeds": [seeds[0], seeds[-1]],
         "points": a.points,
         "angle_deg": a.angle,
+        "cuts": CUTS.get(a.split, 0),
         "parts": len(done),
         "timeout_s": a.timeout,
         "failed": {str(k): v for k, v in sorted(failed.items())},

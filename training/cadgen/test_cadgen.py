@@ -61,6 +61,24 @@ class Geometry(unittest.TestCase):
         self.assertNotEqual(a.digest(), c.digest())
         self.assertEqual(a.recipe, b.recipe)
 
+    def test_a_cut_slices_the_part_at_an_oblique_angle(self):
+        from build123d import Box, GeomType
+
+        recipe = []
+        p = cadgen._cut(Box(40, 40, 40), np.random.default_rng(3), recipe)
+        self.assertEqual([r["op"] for r in recipe], ["cut"])
+        self.assertLess(p.volume, 0.95 * 40**3)
+        oblique = [f for f in p.faces() if f.geom_type == GeomType.PLANE
+                   and max(abs(c) for c in tuple(f.normal_at())) < 0.99]
+        self.assertEqual(len(oblique), 1)
+        # Its edges meet the box faces at angles other than 90 degrees, and are sharp.
+        self.assertGreater(len(cadgen.sharp_curves(p, delta=0.5)), 12 - 3)
+
+    def test_cuts_change_only_the_splits_that_ask_for_them(self):
+        plain, cut = cadgen.generate(5_000_001), cadgen.generate(5_000_001, cuts=2)
+        self.assertNotIn("cut", [r["op"] for r in plain.recipe])
+        self.assertIn("cut", [r["op"] for r in cut.recipe])
+
     def test_features_land_on_many_faces_not_only_the_top(self):
         normals = set()
         for seed in range(12):
