@@ -115,6 +115,7 @@ mod tests {
             DEFAULT_MODEL,
             "sharpness-hm-cadgen-mse",
             "sharpness-hm-cadgen-flip",
+            "sharpness-hm-cadgen-cut",
         ] {
             let (sphere, plane) = flat_maxima(model);
             eprintln!("{model}: sphere {sphere}, plane {plane}");
