@@ -95,6 +95,21 @@ pub async fn keep_leases(app: &App) {
     }
 }
 
+/// Whether a client asked to cancel `id`, a job this replica holds (renews its leases too).
+pub async fn cancel_requested(app: &App, id: &str) -> bool {
+    match app
+        .store
+        .heartbeat(&app.config.replica, now_ms(), lease_ms(app))
+        .await
+    {
+        Ok(held) => held.iter().any(|h| h.id == id && h.cancel_requested),
+        Err(e) => {
+            tracing::warn!(error = %e, "cannot check for a cancel request");
+            false
+        }
+    }
+}
+
 /// At shutdown: stops local runs and hands their jobs back to the queue at once, so another
 /// replica (or the next start) runs them without waiting for the lease to lapse.
 pub async fn stop(app: &App) {

@@ -82,6 +82,11 @@ async fn execute(app: &Arc<App>, job: JobRecord) {
         .lock()
         .unwrap_or_else(|p| p.into_inner())
         .insert(job.id.clone(), progress.clone());
+    // A cancel that came between the claim and the line above found no run to stop and was
+    // only recorded in the store; without this check the job would run to the end.
+    if lifecycle::cancel_requested(app, &job.id).await {
+        progress.cancel();
+    }
     let outcome = match app.blobs.get(&BlobKey::new(BlobKind::Input, uuid)).await {
         Err(e) => Outcome::Failed(failure("input-missing", e.to_string())),
         Ok(bytes) => {
