@@ -11,8 +11,6 @@ use crate::core::mesh::MeshIndex;
 use crate::core::sampling::random_unit;
 use crate::core::seed::{point_rng, run_rng};
 
-/// Viewpoints of a scan when none is asked for.
-pub const DEFAULT_VIEWS: usize = 6;
 /// Viewpoints sit this many bounding radii from the centre.
 const DISTANCE: f32 = 3.0;
 /// Returns at a grazing angle (|cos| below this) are lost, as a scanner loses them.
@@ -98,12 +96,12 @@ pub fn virtual_scan(mesh: &MeshIndex, points: usize, views: usize, seed: u64) ->
 
 /// Moves every point along its ray by Gaussian noise of standard deviation `sigma`.
 pub fn add_ray_noise(cloud: &mut PointCloud, rays: &[Vec3], sigma: f32, seed: u64) {
-    let Ok(dist) = Normal::new(0.0f32, sigma) else {
-        return;
-    };
     if sigma <= 0.0 {
         return;
     }
+    let Ok(dist) = Normal::new(0.0f32, sigma) else {
+        return;
+    };
     let mut rng = run_rng(seed ^ 0x7a15);
     for (p, d) in cloud.positions.iter_mut().zip(rays) {
         *p += *d * dist.sample(&mut rng);

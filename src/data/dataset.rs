@@ -207,36 +207,32 @@ fn load(
                 rays: None,
             }
         }
-        SourceRef::Mesh(i, path) if views > 0 => {
-            let (mesh, features, name) = read_part(path)?;
-            let s = seed ^ ((100 + i) as u64 * 0x9e37);
-            let index = MeshIndex::new(mesh).map_err(|e| IoError::Malformed {
-                path: path.to_path_buf(),
-                message: format!("{e}; a virtual scan needs a mesh with non-degenerate triangles"),
-            })?;
-            let scan = scan::virtual_scan(&index, n, views, s);
-            return Ok(Source {
-                name,
-                clean: scan.cloud,
-                features,
-                segments: true,
-                rays: Some(scan.rays),
-            });
-        }
         SourceRef::Mesh(i, path) => {
             let (mesh, features, name) = read_part(path)?;
             let s = seed ^ ((100 + i) as u64 * 0x9e37);
-            let clean = sampling::sample_mesh(&mesh, draw, s, method);
+            let (clean, rays) = if views > 0 {
+                let index = MeshIndex::new(mesh).map_err(|e| IoError::Malformed {
+                    path: path.to_path_buf(),
+                    message: format!(
+                        "{e}; a virtual scan needs a mesh with non-degenerate triangles"
+                    ),
+                })?;
+                let scan = scan::virtual_scan(&index, n, views, s);
+                (scan.cloud, Some(scan.rays))
+            } else {
+                (sampling::sample_mesh(&mesh, draw, s, method), None)
+            };
             Source {
                 name,
                 clean,
                 features,
                 segments: true,
-                rays: None,
+                rays,
             }
         }
     };
-    if jitter > 0.0 {
+    // A scan has its own density falloff (and its rays would no longer match a thinned cloud).
+    if jitter > 0.0 && src.rays.is_none() {
         src.clean = sampling::thin_by_density(&src.clean, jitter, seed);
     }
     Ok(src)
