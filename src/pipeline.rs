@@ -22,6 +22,7 @@ use crate::features::infer;
 use crate::features::segment;
 use crate::features::sharpness;
 use crate::features::smooth;
+use crate::features::upsample;
 use crate::local::representation::Cloud;
 
 /// Errors raised inside stages.
@@ -152,6 +153,26 @@ pub enum Stage {
         #[serde(default = "defaults::model")]
         model: String,
     },
+    /// Super-resolution (§5.2): appends the points an image network reads off each point's
+    /// dense heightmap after the input points, with normals.
+    Upsample {
+        /// Sampling pattern of §5.2.3 (and the radius of the factor mode).
+        #[serde(default)]
+        mode: upsample::Mode,
+        /// Exact total, 1 to 256: the output holds `factor` × the input's points (the input's
+        /// included); none = the mode's pattern (16 or 256 new points per point).
+        #[serde(default)]
+        factor: Option<usize>,
+        /// Give the new points a `sharpness` (the input's field, computed when missing).
+        #[serde(default)]
+        sharpness: bool,
+        /// Super-resolution model from models/manifest.json.
+        #[serde(default = "defaults::upsample_model")]
+        model: String,
+        /// Sharpness model, used with `sharpness` when the cloud has none.
+        #[serde(default = "defaults::model")]
+        sharpness_model: String,
+    },
     /// The edge graph of the sharp features (§3.3.4). Ends a pipeline: its result is a graph.
     Edges {
         /// Step length r_n in δ, (0, 20].
@@ -169,7 +190,7 @@ pub enum Stage {
 /// The default of every stage parameter; the CLI's flags use the same functions.
 pub mod defaults {
     use crate::core::{mls, normals};
-    use crate::features::{edges, segment, sharpness, smooth};
+    use crate::features::{edges, segment, sharpness, smooth, upsample};
 
     /// Normals: neighbours.
     pub fn k() -> usize {
@@ -215,6 +236,10 @@ pub mod defaults {
     pub fn min_patch() -> usize {
         segment::DEFAULT_MIN_PATCH
     }
+    /// Upsample: the super-resolution model.
+    pub fn upsample_model() -> String {
+        upsample::DEFAULT_MODEL.to_string()
+    }
     /// Edges: step length in δ.
     pub fn step() -> f32 {
         edges::DEFAULT_STEP
@@ -253,6 +278,7 @@ impl Stage {
             Stage::Sharpness { .. } => "sharpness",
             Stage::Smooth { .. } => "smooth",
             Stage::Segment { .. } => "segment",
+            Stage::Upsample { .. } => "upsample",
             Stage::Edges { .. } => "edges",
         }
     }
@@ -291,6 +317,19 @@ impl Stage {
             Stage::Segment { radius, .. } => {
                 check(n, "radius", radius, pos(*radius, 50.0), "(0, 50] δ")
             }
+            Stage::Upsample { factor, .. } => match factor {
+                Some(f) => {
+                    let ok = (1..=upsample::MAX_FACTOR).contains(f);
+                    check(
+                        n,
+                        "factor",
+                        f,
+                        ok,
+                        "1 to 256 (the output's points per input point)",
+                    )
+                }
+                None => Ok(()),
+            },
             Stage::Edges {
                 step, threshold, ..
             } => {
@@ -476,6 +515,28 @@ impl Run {
                 let patch = self.with_field(&s, progress, |f| segment::segment(f, &p, progress))?;
                 let _ = self.cloud.set_attribute("patch", AttrData::U32(patch));
             }
+            Stage::Upsample {
+                mode,
+                factor,
+                sharpness,
+                model,
+                sharpness_model,
+            } => {
+                self.need(stage.name(), upsample::MIN_POINTS)?;
+                self.ensure_normals(progress)?;
+                if *sharpness && self.cloud.attribute("sharpness").is_none() {
+                    self.sharpness(sharpness_model, sharpness::DEFAULT_RADIUS, progress)?;
+                    self.ran.stages.push(Stage::Sharpness {
+                        model: sharpness_model.clone(),
+                        radius: sharpness::DEFAULT_RADIUS,
+                    });
+                }
+                let p = upsample::Params {
+                    mode: *mode,
+                    factor: *factor,
+                };
+                self.upsample(model, &p, *sharpness, progress)?;
+            }
             Stage::Edges {
                 step, threshold, ..
             } => {
@@ -562,27 +623,12 @@ impl Run {
     ) -> Result<(), PipelineError> {
         self.need("sharpness", 2)?;
         let m = infer::cached(model)?;
-        if !self.ran.models.iter().any(|u| u.name == m.entry.name) {
-            self.ran.models.push(ModelUse {
-                name: m.entry.name.clone(),
-                sha256: m.entry.sha256.clone(),
-            });
-        }
-        let given = normals_of(&self.cloud, "sharpness")?;
-        let Index { tree, delta } = index(&mut self.index, &self.cloud.positions);
+        self.used(&m);
         // The models were trained on PCA normals (k = 30); exact mesh or scanner normals jump at
         // an edge where PCA ones bend, and a heightmap in such a frame is not one the model knows.
-        let pca = if self.normals_are_pca {
-            None
-        } else {
-            Some(normals::pca_toward(
-                &self.cloud.positions,
-                tree,
-                normals::DEFAULT_K,
-                given,
-                progress,
-            ))
-        };
+        let pca = self.model_normals("sharpness", progress)?;
+        let given = normals_of(&self.cloud, "sharpness")?;
+        let Index { tree, delta } = index(&mut self.index, &self.cloud.positions);
         let c = Cloud {
             positions: &self.cloud.positions,
             normals: pca.as_deref().unwrap_or(given),
@@ -595,6 +641,72 @@ impl Run {
         }
         // Lengths match by construction.
         let _ = self.cloud.set_attribute("sharpness", AttrData::F32(s));
+        Ok(())
+    }
+
+    /// Notes a model in the run's record (once).
+    fn used(&mut self, m: &infer::Model) {
+        if !self.ran.models.iter().any(|u| u.name == m.entry.name) {
+            self.ran.models.push(ModelUse {
+                name: m.entry.name.clone(),
+                sha256: m.entry.sha256.clone(),
+            });
+        }
+    }
+
+    /// PCA normals (k = 30) toward the cloud's own, unless they are those already: what the
+    /// models were trained on.
+    fn model_normals(
+        &mut self,
+        stage: &'static str,
+        progress: &Progress,
+    ) -> Result<Option<Vec<glam::Vec3>>, PipelineError> {
+        let given = normals_of(&self.cloud, stage)?;
+        let Index { tree, .. } = index(&mut self.index, &self.cloud.positions);
+        Ok((!self.normals_are_pca).then(|| {
+            normals::pca_toward(
+                &self.cloud.positions,
+                tree,
+                normals::DEFAULT_K,
+                given,
+                progress,
+            )
+        }))
+    }
+
+    /// Appends the upsampled points; with `sharpness`, gives them the field of the nearest
+    /// input points and re-expresses the whole column in the new cloud's δ.
+    fn upsample(
+        &mut self,
+        model: &str,
+        p: &upsample::Params,
+        sharpness: bool,
+        progress: &Progress,
+    ) -> Result<(), PipelineError> {
+        let m = infer::cached(model)?;
+        self.used(&m);
+        let s_in = sharpness.then(|| self.sharpness_column());
+        let pca = self.model_normals("upsample", progress)?;
+        let given = normals_of(&self.cloud, "upsample")?;
+        let Index { tree, delta } = index(&mut self.index, &self.cloud.positions);
+        let nrm = pca.as_deref().unwrap_or(given);
+        let out = upsample::upsample(&self.cloud.positions, nrm, tree, *delta, p, &m, progress)?;
+        if progress.is_cancelled() {
+            return Err(PipelineError::Cancelled);
+        }
+        let new_s = s_in
+            .as_ref()
+            .map(|s| upsample::interpolate(tree, s, &out.positions));
+        let d_in = *delta;
+        self.cloud.append(&out.positions, &out.normals);
+        self.moved();
+        if let (Some(mut s), Some(new_s)) = (s_in, new_s) {
+            s.extend(new_s);
+            let d_out = index(&mut self.index, &self.cloud.positions).delta;
+            upsample::rescale_field(&mut s, d_in, d_out);
+            // Lengths match by construction.
+            let _ = self.cloud.set_attribute("sharpness", AttrData::F32(s));
+        }
         Ok(())
     }
 

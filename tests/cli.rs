@@ -981,3 +981,147 @@ fn eval_sharpness_scores_fields_against_the_curves_side_by_side() {
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("generate.py"));
 }
+
+fn ply_points(path: &str) -> usize {
+    let out = ok(&["info", path, "--json"]);
+    json(&out)["points"].as_u64().unwrap() as usize
+}
+
+#[test]
+fn upsample_keeps_the_input_first_and_counts_exactly_with_a_factor() {
+    let f = Fixture::new();
+    ok(&[
+        "sample",
+        &f.p("sphere.obj"),
+        "-o",
+        &f.p("s.ply"),
+        "--points",
+        "1500",
+        "--method",
+        "poisson",
+    ]);
+    let n = ply_points(&f.p("s.ply"));
+    ok(&[
+        "upsample",
+        &f.p("s.ply"),
+        "-o",
+        &f.p("x4.ply"),
+        "--factor",
+        "4",
+    ]);
+    assert_eq!(ply_points(&f.p("x4.ply")), 4 * n);
+    ok(&[
+        "upsample",
+        &f.p("s.ply"),
+        "-o",
+        &f.p("smooth.ply"),
+        "--sharpness",
+    ]);
+    assert_eq!(ply_points(&f.p("smooth.ply")), 17 * n);
+    let info = json(&ok(&["info", &f.p("smooth.ply"), "--json"]));
+    let attrs = info["attributes"].to_string();
+    assert!(
+        attrs.contains("nx") && attrs.contains("sharpness"),
+        "{attrs}"
+    );
+    // The input points come first, unchanged.
+    ok(&["convert", &f.p("s.ply"), &f.p("s.xyz")]);
+    ok(&["convert", &f.p("x4.ply"), &f.p("x4.xyz")]);
+    let a = std::fs::read_to_string(f.p("s.xyz")).unwrap();
+    let b = std::fs::read_to_string(f.p("x4.xyz")).unwrap();
+    // (Normals are re-normalised on reading, so only the positions are compared exactly.)
+    for (i, (x, y)) in a.lines().zip(b.lines()).enumerate() {
+        let xyz = |l: &str| l.split(' ').take(3).collect::<Vec<_>>().join(" ");
+        assert_eq!(xyz(x), xyz(y), "line {i}");
+    }
+    assert_eq!(b.lines().count(), 4 * n);
+    // New points lie near the sphere.
+    let e = json(&ok(&[
+        "eval",
+        &f.p("x4.ply"),
+        "--reference",
+        &f.p("sphere.obj"),
+        "--json",
+    ]));
+    assert!(e["d2m"]["max"].as_f64().unwrap() < 0.05, "{e}");
+    // Bad input: a factor out of range, too few points.
+    assert_bad_input(
+        &[
+            "upsample",
+            &f.p("s.ply"),
+            "-o",
+            &f.p("y.ply"),
+            "--factor",
+            "0",
+        ],
+        "--factor 0",
+    );
+    assert_bad_input(
+        &[
+            "upsample",
+            &f.p("s.ply"),
+            "-o",
+            &f.p("y.ply"),
+            "--factor",
+            "1000",
+        ],
+        "1 to 256",
+    );
+    std::fs::write(f.p("few.xyz"), "0 0 0\n1 0 0\n0 1 0\n1 1 0\n").unwrap();
+    let o = crease(&["upsample", &f.p("few.xyz"), "-o", &f.p("y.ply")]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("at least 50"), "{err}");
+}
+
+#[test]
+fn eval_upsample_scores_the_model_and_the_baseline_and_dataset_upsample_writes_pairs() {
+    let f = Fixture::new();
+    let report = f.p("up.json");
+    let out = ok(&[
+        "eval-upsample",
+        "--mesh",
+        &f.p("sphere.obj"),
+        "--points",
+        "512",
+        "--factor",
+        "4",
+        "--json",
+        &report,
+    ]);
+    assert!(out.contains("| 4× | b0 |"), "{out}");
+    let r = json(&std::fs::read_to_string(&report).unwrap());
+    let rows = r["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 2);
+    for row in rows {
+        assert_eq!(row["points"].as_u64(), Some(4 * 512));
+        assert!(row["cd"].as_f64().unwrap() > 0.0 && row["p2f"].as_f64().unwrap() >= 0.0);
+    }
+    ok(&[
+        "dataset",
+        "upsample",
+        "-o",
+        &f.p("pairs"),
+        "--mesh",
+        &f.p("sphere.obj"),
+        "--densities",
+        "600",
+        "--per-cloud",
+        "10",
+        "--size",
+        "16",
+    ]);
+    let meta = json(&std::fs::read_to_string(f.root.join("pairs/meta.json")).unwrap());
+    assert_eq!(meta["arrays"]["y"], serde_json::json!([10, 1, 16, 16]));
+    assert_eq!(meta["contract"]["name"], "sparse-heightmap");
+    assert_bad_input(
+        &[
+            "dataset",
+            "upsample",
+            "-o",
+            &f.p("p2"),
+            "--densities",
+            "600",
+        ],
+        "needs meshes",
+    );
+}

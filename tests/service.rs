@@ -803,6 +803,10 @@ async fn each_stage_gives_the_same_bytes_through_the_cli_and_the_api() {
             r#"{"stage":"segment","method":"flood","radius":3,"min_patch":10}"#,
         ),
         (
+            vec!["upsample", "--factor", "3", "--mode", "even"],
+            r#"{"stage":"upsample","factor":3,"mode":"even"}"#,
+        ),
+        (
             vec!["edges", "--step", "2.5", "--threshold", "0.4"],
             r#"{"stage":"edges","step":2.5,"threshold":0.4}"#,
         ),

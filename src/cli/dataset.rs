@@ -6,6 +6,7 @@ use super::args::check_counts;
 use super::CliError;
 use crate::core::progress::Progress;
 use crate::data::dataset::{self, DatasetSpec, ScanSpec};
+use crate::data::upsample_pairs;
 use crate::local::representation::{Kind as Representation, Spec};
 
 /// Dataset purposes.
@@ -13,6 +14,8 @@ use crate::local::representation::{Kind as Representation, Spec};
 pub enum DatasetKind {
     /// Sharpness-field models (§3.1-3.2).
     Sharpness,
+    /// Super-resolution models (§5.2): sparse and dense heightmap pairs from meshes only.
+    Upsample,
 }
 
 /// Arguments of `crease dataset`.
@@ -78,6 +81,16 @@ pub struct Args {
     /// Leave out the synthetic training shapes (meshes only).
     #[arg(long)]
     no_synthetic: bool,
+    /// Upsample: Poisson-disk sample sizes per mesh, comma-separated.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "625,1250,2500,5000,10000,20000"
+    )]
+    densities: Vec<usize>,
+    /// Upsample: heightmap radii in δ, one drawn per pair, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "4,8")]
+    radii: Vec<f32>,
 }
 
 /// The `--mesh` files, then each `--mesh-dir`'s `.obj` files in name order.
@@ -105,7 +118,9 @@ fn meshes(a: &Args) -> Result<Vec<PathBuf>, CliError> {
 
 /// Checks the settings and writes the dataset.
 pub fn run(a: Args, progress: &Progress) -> Result<(), CliError> {
-    let DatasetKind::Sharpness = a.kind;
+    if a.kind == DatasetKind::Upsample {
+        return upsample(a, progress);
+    }
     let (rmin, rmax) = (a.radius_min, a.radius_max);
     if !(rmin > 0.0 && rmin <= rmax && rmax <= 50.0) {
         return Err(CliError::Usage(format!(
@@ -184,6 +199,49 @@ pub fn run(a: Args, progress: &Progress) -> Result<(), CliError> {
         meta.arrays["y"][0],
         meta.sources.len(),
         meta.dataset_id
+    );
+    Ok(())
+}
+
+/// `crease dataset upsample`: paired sparse and dense heightmaps from the meshes.
+fn upsample(a: Args, progress: &Progress) -> Result<(), CliError> {
+    let size = a.size.unwrap_or(32);
+    if !(8..=256).contains(&size) {
+        return Err(CliError::Usage(format!("--size {size}: use 8 to 256")));
+    }
+    if a.densities.is_empty() || a.densities.iter().any(|n| !(50..=10_000_000).contains(n)) {
+        return Err(CliError::Usage(format!(
+            "--densities {:?}: give one or more sample sizes from 50 to 10,000,000",
+            a.densities
+        )));
+    }
+    if a.radii.is_empty() || a.radii.iter().any(|r| !(*r > 0.0 && *r <= 50.0)) {
+        return Err(CliError::Usage(format!(
+            "--radii {:?}: give one or more radii in (0, 50] δ",
+            a.radii
+        )));
+    }
+    let meshes = meshes(&a)?;
+    if meshes.is_empty() {
+        return Err(CliError::Usage(
+            "dataset upsample needs meshes: add --mesh or --mesh-dir".into(),
+        ));
+    }
+    let spec = upsample_pairs::PairSpec {
+        densities: a.densities,
+        per_cloud: a.per_cloud,
+        radii: a.radii,
+        size,
+        seed: a.seed,
+        meshes,
+    };
+    let meta = upsample_pairs::write(&spec, &a.output, progress)?;
+    println!(
+        "{}: {} pairs from {} clouds (dataset {})",
+        a.output.display(),
+        meta["arrays"]["radius"][0],
+        meta["sources"].as_array().map_or(0, Vec::len),
+        meta["dataset_id"].as_str().unwrap_or("")
     );
     Ok(())
 }

@@ -8,6 +8,7 @@ mod dataset;
 mod edges;
 mod eval;
 mod eval_sharpness;
+mod eval_upsample;
 mod info;
 mod normals;
 #[cfg(feature = "service")]
@@ -24,6 +25,7 @@ mod shapes;
 mod sharpness;
 mod smooth;
 pub mod submit;
+mod upsample;
 
 use std::path::PathBuf;
 
@@ -110,6 +112,9 @@ pub enum Command {
     Smooth(smooth::Args),
     /// Segment the surface into smooth patches (adds `patch`, §3.3.3).
     Segment(segment::Args),
+    /// Super-resolution (§5.2): new points read off dense heightmaps an image network predicts
+    /// from each point's sparse one; the input points first, then the new ones, with normals.
+    Upsample(upsample::Args),
     /// Extract the edge graph of sharp features (§3.3.4): PLY (vertex + edge) or OBJ (`l`).
     Edges(edges::Args),
     /// Generate a training or evaluation shape with exact ground-truth sharpness.
@@ -133,6 +138,9 @@ pub enum Command {
     /// Score sharpness fields against exact feature curves: recall and FPR at s ≥ 0.75, RMSE,
     /// SSE ratio, per shape and noise level, models and the PCA baseline side by side.
     EvalSharpness(eval_sharpness::Args),
+    /// Score upsampling by the PU-GAN protocol (CD, HD, P2F ×10⁻³ at 4× and 16×), the model
+    /// and the midpoint baseline side by side.
+    EvalUpsample(eval_upsample::Args),
     /// Draw the cloud as a PNG, coloured by sharpness, patch, edge, normal, height or D2M.
     Render(render::Args),
 }
@@ -162,6 +170,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Command::Project(a) => project::run(a, &progress),
         Command::Sharpness(a) => sharpness::run(a, &progress),
         Command::Smooth(a) => smooth::run(a, &progress),
+        Command::Upsample(a) => upsample::run(a, &progress),
         Command::Segment(a) => segment::run(a, &progress),
         Command::Edges(a) => edges::run(a, &progress),
         Command::Dataset(a) => dataset::run(a, &progress),
@@ -174,6 +183,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Command::Probe(a) => probe::run(a),
         Command::Eval(a) => eval::run(a, &progress),
         Command::EvalSharpness(a) => eval_sharpness::run(a, &progress),
+        Command::EvalUpsample(a) => eval_upsample::run(a, &progress),
         Command::Render(a) => render::run(a, &progress),
     }
 }

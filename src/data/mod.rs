@@ -5,3 +5,5 @@ pub mod dataset;
 pub mod eval;
 pub mod field_score;
 pub mod synth;
+pub mod upsample_eval;
+pub mod upsample_pairs;

@@ -7,4 +7,5 @@ pub mod infer;
 pub mod segment;
 pub mod sharpness;
 pub mod smooth;
+pub mod upsample;
 pub mod variation;

@@ -210,7 +210,7 @@ fn shorthand(p: &str) -> Result<JobSpec, ApiError> {
             Stage::default_of(name).ok_or_else(|| {
                 ApiError::bad(
                     "invalid-spec",
-                    format!("pipeline stage '{name}' does not exist; use normals, project, sharpness, smooth, segment or edges"),
+                    format!("pipeline stage '{name}' does not exist; use normals, project, sharpness, smooth, segment, upsample or edges"),
                 )
             })
         })

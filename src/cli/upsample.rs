@@ -1,0 +1,43 @@
+//! `crease upsample`: super-resolution by heightmap translation (thesis §5.2).
+
+use super::args::StageIo;
+use super::CliError;
+use crate::core::progress::Progress;
+use crate::features::upsample::Mode;
+use crate::pipeline::{defaults, Stage};
+
+/// Arguments of `crease upsample`. The output holds the input points in input order, then the
+/// new points, all with normals.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    #[command(flatten)]
+    io: StageIo,
+    /// Sampling pattern: smooth (r = 4δ, 16 new points per point), even (r = 8δ, 16), superdense
+    /// (r = 4δ, 256).
+    #[arg(long, value_enum, default_value_t = Mode::default())]
+    mode: Mode,
+    /// Exact total instead of the mode's pattern: the output holds N × the input's points.
+    #[arg(long, value_name = "N")]
+    factor: Option<usize>,
+    /// Give the new points a `sharpness` too (computed on the input first when it has none).
+    #[arg(long)]
+    sharpness: bool,
+    /// Super-resolution model.
+    #[arg(long, default_value_t = defaults::upsample_model())]
+    model: String,
+    /// Sharpness model, used with --sharpness when the input has no `sharpness`.
+    #[arg(long, default_value_t = defaults::model())]
+    sharpness_model: String,
+}
+
+/// Runs the `upsample` stage.
+pub fn run(a: Args, progress: &Progress) -> Result<(), CliError> {
+    let stage = Stage::Upsample {
+        mode: a.mode,
+        factor: a.factor,
+        sharpness: a.sharpness,
+        model: a.model,
+        sharpness_model: a.sharpness_model,
+    };
+    a.io.apply(stage, progress)
+}
