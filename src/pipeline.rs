@@ -163,13 +163,15 @@ pub enum Stage {
         /// included); none = the mode's pattern (16 or 256 new points per point).
         #[serde(default)]
         factor: Option<usize>,
-        /// Give the new points a `sharpness` (the input's field, computed when missing).
+        /// Give the new points a `sharpness`: the input's field (computed when missing) carried
+        /// to them, and recomputed where it puts an edge near.
         #[serde(default)]
         sharpness: bool,
         /// Super-resolution model from models/manifest.json.
         #[serde(default = "defaults::upsample_model")]
         model: String,
-        /// Sharpness model, used with `sharpness` when the cloud has none.
+        /// Sharpness model, used with `sharpness` (for the input when it has no field, and to
+        /// refine the carried field).
         #[serde(default = "defaults::model")]
         sharpness_model: String,
     },
@@ -535,7 +537,8 @@ impl Run {
                     mode: *mode,
                     factor: *factor,
                 };
-                self.upsample(model, &p, *sharpness, progress)?;
+                let sm = sharpness.then_some(sharpness_model.as_str());
+                self.upsample(model, &p, sm, progress)?;
             }
             Stage::Edges {
                 step, threshold, ..
@@ -674,15 +677,16 @@ impl Run {
         }))
     }
 
-    /// Appends the upsampled points; with `sharpness`, gives them the field of the nearest
-    /// input points and re-expresses the whole column in the new cloud's δ.
+    /// Appends the upsampled points; with `sharpness_model`, carries the input's field to the
+    /// new points and refines it where it puts an edge near (see [`Run::refine_sharpness`]).
     fn upsample(
         &mut self,
         model: &str,
         p: &upsample::Params,
-        sharpness: bool,
+        sharpness_model: Option<&str>,
         progress: &Progress,
     ) -> Result<(), PipelineError> {
+        let sharpness = sharpness_model.is_some();
         let m = infer::cached(model)?;
         self.used(&m);
         let s_in = sharpness.then(|| self.sharpness_column());
@@ -700,14 +704,47 @@ impl Run {
         let d_in = *delta;
         self.cloud.append(&out.positions, &out.normals);
         self.moved();
-        if let (Some(mut s), Some(new_s)) = (s_in, new_s) {
+        if let (Some(mut s), Some(new_s), Some(sm)) = (s_in, new_s, sharpness_model) {
             s.extend(new_s);
-            let d_out = index(&mut self.index, &self.cloud.positions).delta;
-            upsample::rescale_field(&mut s, d_in, d_out);
+            let s = self.refine_sharpness(&s, d_in, sm, progress)?;
             // Lengths match by construction.
             let _ = self.cloud.set_attribute("sharpness", AttrData::F32(s));
         }
         Ok(())
+    }
+
+    /// The field `carried` from the input (spacing `d_in`) to the upsampled cloud, in the new
+    /// cloud's δ: the model's value on the new cloud where the carried field puts an edge within
+    /// reach ([`upsample::band`]), 0 elsewhere. Carrying alone re-expresses the field in a δ
+    /// `d_in`/δ times smaller, and so multiplies its errors by that ratio.
+    fn refine_sharpness(
+        &mut self,
+        carried: &[f32],
+        d_in: f32,
+        model: &str,
+        progress: &Progress,
+    ) -> Result<Vec<f32>, PipelineError> {
+        let m = infer::cached(model)?;
+        self.used(&m);
+        let pca = self.model_normals("upsample", progress)?;
+        let given = normals_of(&self.cloud, "upsample")?;
+        let Index { tree, delta } = index(&mut self.index, &self.cloud.positions);
+        let band = upsample::band(carried, d_in, *delta);
+        let c = Cloud {
+            positions: &self.cloud.positions,
+            normals: pca.as_deref().unwrap_or(given),
+            tree,
+            delta: *delta,
+        };
+        let v = sharpness::compute_at(&c, &m, sharpness::DEFAULT_RADIUS, &band, progress)?;
+        if progress.is_cancelled() {
+            return Err(PipelineError::Cancelled);
+        }
+        let mut s = vec![0f32; self.cloud.positions.len()];
+        for (&i, x) in band.iter().zip(v) {
+            s[i as usize] = x;
+        }
+        Ok(s)
     }
 
     /// The cloud's `sharpness` column, clamped to [0,1].

@@ -1096,6 +1096,77 @@ fn eval_upsample_scores_the_model_and_the_baseline_and_dataset_upsample_writes_p
         assert_eq!(row["points"].as_u64(), Some(4 * 512));
         assert!(row["cd"].as_f64().unwrap() > 0.0 && row["p2f"].as_f64().unwrap() >= 0.0);
     }
+    // The jet baseline and the sampling floor: a fresh sample lies on the mesh; jets of chords
+    // of the sphere land near it too, closer than the chords (B0) do.
+    let out = ok(&[
+        "eval-upsample",
+        "--mesh",
+        &f.p("sphere.obj"),
+        "--points",
+        "512",
+        "--factor",
+        "4",
+        "--method",
+        "b0",
+        "--method",
+        "b1",
+        "--method",
+        "floor",
+        "--json",
+        &report,
+    ]);
+    assert!(out.contains("| 4× | floor |"), "{out}");
+    let r = json(&std::fs::read_to_string(&report).unwrap());
+    let p2f = |m: &str| {
+        r["rows"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|row| row["method"] == m)
+            .unwrap()["p2f"]
+            .as_f64()
+            .unwrap()
+    };
+    assert!(p2f("floor") < 1e-3 && p2f("b1") < p2f("b0"), "{r}");
+    // Sharpness super-resolution on a cube: the refined and the recomputed field, both scored
+    // on the same upsampled points.
+    let out = ok(&[
+        "eval-upsample",
+        "--mesh",
+        &f.p("cube.obj"),
+        "--points",
+        "2000",
+        "--factor",
+        "4",
+        "--sharpness-sr",
+        "sharpness-hm-stn",
+        "--json",
+        &report,
+    ]);
+    assert!(
+        out.contains("| refined |") && out.contains("| recomputed |"),
+        "{out}"
+    );
+    let r = json(&std::fs::read_to_string(&report).unwrap());
+    let rows = r["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 2);
+    for row in rows {
+        assert_eq!(row["score"]["points"].as_u64(), Some(4 * 2000), "{row}");
+        let sse = row["score"]["sse_ratio"].as_f64().unwrap();
+        assert!(sse > 0.0 && sse < 1.0, "{row}");
+    }
+    assert_bad_input(
+        &[
+            "eval-upsample",
+            "--mesh",
+            &f.p("cube.obj"),
+            "--method",
+            "b0",
+            "--sharpness-sr",
+            "sharpness-hm-stn",
+        ],
+        "super-resolution models only",
+    );
     ok(&[
         "dataset",
         "upsample",

@@ -807,6 +807,10 @@ async fn each_stage_gives_the_same_bytes_through_the_cli_and_the_api() {
             r#"{"stage":"upsample","factor":3,"mode":"even"}"#,
         ),
         (
+            vec!["upsample", "--factor", "2", "--sharpness"],
+            r#"{"stage":"upsample","factor":2,"sharpness":true}"#,
+        ),
+        (
             vec!["edges", "--step", "2.5", "--threshold", "0.4"],
             r#"{"stage":"edges","step":2.5,"threshold":0.4}"#,
         ),

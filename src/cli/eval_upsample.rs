@@ -8,18 +8,29 @@ use std::time::Instant;
 use serde::Serialize;
 
 use super::CliError;
+use crate::core::cloud::PointCloud;
 use crate::core::mesh::MeshIndex;
 use crate::core::normals;
 use crate::core::progress::Progress;
 use crate::core::sampling;
 use crate::core::spatial::{delta, KdTree};
+use crate::data::dataset::read_part;
+use crate::data::field_score::Score;
+use crate::data::synth;
 use crate::data::upsample_eval::{self, PuScore};
 use crate::features::infer::{self, Model};
+use crate::features::sharpness;
 use crate::features::upsample::{self, Mode, Params};
-use crate::pipeline::PipelineError;
+use crate::pipeline::{PipelineError, Stage};
 
 /// Name of the midpoint baseline among `--method`s.
 const B0: &str = "b0";
+/// Name of the jet baseline among `--method`s: B0's points projected onto local quadrics.
+const B1: &str = "b1";
+/// Neighbours of B1's quadric fits.
+const B1_K: usize = 16;
+/// Name of the sampling floor among `--method`s: a fresh Poisson-disk sample of the surface.
+const FLOOR: &str = "floor";
 
 /// Arguments of `crease eval-upsample`.
 #[derive(Debug, clap::Args)]
@@ -31,8 +42,10 @@ pub struct Args {
     #[arg(long)]
     mesh: Vec<PathBuf>,
     /// Methods: a super-resolution model name, DIR/NAME for a model in another folder's
-    /// manifest, or `b0` (midpoints to the k = max(8, 2 × factor) nearest, thinned by farthest
-    /// points). Repeatable;
+    /// manifest, `b0` (midpoints to the k = max(8, 2 × factor) nearest, thinned by farthest
+    /// points), `b1` (those projected onto a quadric fitted to their 16 nearest input points)
+    /// or `floor` (a fresh Poisson-disk sample of the true surface: what sampling alone
+    /// scores). Repeatable;
     /// default: the default model and b0.
     #[arg(long)]
     method: Vec<String>,
@@ -54,6 +67,12 @@ pub struct Args {
     /// Also write each output cloud here (MESH.METHOD.xN.ply, unit-sphere coordinates).
     #[arg(long, value_name = "DIR")]
     dump: Option<PathBuf>,
+    /// Score sharpness-field super-resolution with this sharpness model instead (§5.3): the
+    /// input's field carried to the new points and refined (`upsample --sharpness`) against
+    /// the field recomputed on the upsampled cloud, both against the truth from the curves
+    /// beside each mesh (NAME.curves.ply, else dihedral angles over 30°), in the new δ.
+    #[arg(long, value_name = "MODEL")]
+    sharpness_sr: Option<String>,
 }
 
 /// One method on one mesh at one factor (×10⁻³).
@@ -71,12 +90,17 @@ struct Row {
 
 enum Method {
     B0,
+    B1,
+    Floor,
     Model(std::sync::Arc<Model>),
 }
 
 fn load(spec: &str) -> Result<Method, CliError> {
-    if spec == B0 {
-        return Ok(Method::B0);
+    match spec {
+        B0 => return Ok(Method::B0),
+        B1 => return Ok(Method::B1),
+        FLOOR => return Ok(Method::Floor),
+        _ => {}
     }
     let m = match spec.rsplit_once('/') {
         Some((dir, name)) => {
@@ -110,6 +134,9 @@ fn mesh_files(a: &Args) -> Result<Vec<PathBuf>, CliError> {
 
 /// Upsamples and scores every mesh; prints the means, writes the JSON.
 pub fn run(a: Args, progress: &Progress) -> Result<(), CliError> {
+    if let Some(model) = &a.sharpness_sr {
+        return sharpness_sr(&a, model, progress);
+    }
     if a.points < upsample::MIN_POINTS
         || a.factor.is_empty()
         || a.factor
@@ -157,6 +184,15 @@ pub fn run(a: Args, progress: &Progress) -> Result<(), CliError> {
                 let t0 = Instant::now();
                 let pred = match m {
                     Method::B0 => upsample_eval::midpoints(&input, factor, (2 * factor).max(8)),
+                    Method::B1 => upsample_eval::jet_project(
+                        &upsample_eval::midpoints(&input, factor, (2 * factor).max(8)),
+                        input.len(),
+                        B1_K,
+                    ),
+                    Method::Floor => {
+                        let seed = a.seed ^ 0x5e6f ^ factor as u64;
+                        sampling::sample_poisson(&mesh, factor * a.points, seed).positions
+                    }
                     Method::Model(model) => {
                         let p = Params {
                             mode: a.mode,
@@ -181,7 +217,7 @@ pub fn run(a: Args, progress: &Progress) -> Result<(), CliError> {
                 if let Some(dir) = &a.dump {
                     let tag = mname.rsplit('/').next().unwrap_or(mname);
                     let out = dir.join(format!("{name}.{tag}.x{factor}.ply"));
-                    let cloud = crate::core::cloud::PointCloud::from_positions(pred.clone());
+                    let cloud = PointCloud::from_positions(pred.clone());
                     super::args::write_plain(&out, &cloud, false)?;
                 }
                 let PuScore { cd, hd, p2f } = upsample_eval::score(&pred, &truth, &index);
@@ -223,6 +259,134 @@ pub fn run(a: Args, progress: &Progress) -> Result<(), CliError> {
         let report = serde_json::json!({
             "settings": {"points": a.points, "factors": a.factor, "mode": a.mode, "seed": a.seed,
                           "methods": names},
+            "rows": rows,
+        });
+        let text = serde_json::to_string_pretty(&report).unwrap_or_default();
+        crate::io::write_atomic(path, text.as_bytes())?;
+    }
+    Ok(())
+}
+
+/// One path to the upsampled cloud's field on one mesh at one factor.
+#[derive(Debug, Clone, Serialize)]
+struct SrRow {
+    mesh: String,
+    method: String,
+    factor: usize,
+    /// `refined` (the input's field carried to the new points and refined near edges, as
+    /// `upsample --sharpness` does) or `recomputed`.
+    path: &'static str,
+    score: Score,
+    /// Seconds of the whole path (upsampling included) and of its field alone.
+    seconds: f64,
+    field_seconds: f64,
+}
+
+/// Times one pipeline run of `stages` on `cloud`.
+fn timed(cloud: PointCloud, stages: &[Stage]) -> Result<(crate::pipeline::Run, f64), CliError> {
+    let t = Instant::now();
+    let r = crate::pipeline::run(cloud, stages, &Progress::hidden())?;
+    Ok((r, t.elapsed().as_secs_f64()))
+}
+
+/// Sharpness-field super-resolution: refined (sharpness on the input, then `upsample
+/// --sharpness`) against recomputed (upsample, then sharpness on the dense cloud).
+fn sharpness_sr(a: &Args, sharpness_model: &str, progress: &Progress) -> Result<(), CliError> {
+    let names: Vec<String> = if a.method.is_empty() {
+        vec![upsample::DEFAULT_MODEL.to_string()]
+    } else {
+        a.method.clone()
+    };
+    if names.iter().any(|n| [B0, B1, FLOOR].contains(&n.as_str())) {
+        return Err(CliError::Usage(
+            "--sharpness-sr scores super-resolution models only; drop b0, b1 and floor".into(),
+        ));
+    }
+    let files = mesh_files(a)?;
+    let mut rows = Vec::new();
+    for (fi, path) in files.iter().enumerate() {
+        let (mesh, features, name) = read_part(path)?;
+        let pos = sampling::sample_poisson(&mesh, a.points, a.seed ^ 0x1a2b).positions;
+        let tree = KdTree::new(&pos);
+        let nrm = normals::compute(&pos, &tree, normals::DEFAULT_K, &Progress::hidden());
+        let mut cloud = PointCloud::from_positions(pos);
+        cloud.normals = Some(nrm);
+        for &factor in &a.factor {
+            for model in &names {
+                let up = |sharpness| Stage::Upsample {
+                    mode: a.mode,
+                    factor: Some(factor),
+                    sharpness,
+                    model: model.clone(),
+                    sharpness_model: sharpness_model.to_string(),
+                };
+                let field = Stage::Sharpness {
+                    model: sharpness_model.to_string(),
+                    radius: sharpness::DEFAULT_RADIUS,
+                };
+                let (c1, t_field) = timed(cloud.clone(), std::slice::from_ref(&field))?;
+                let (carried, t_carry) = timed(c1.cloud, &[up(true)])?;
+                let (dense, t_up) = timed(cloud.clone(), &[up(false)])?;
+                let (recomputed, t_re) = timed(dense.cloud, &[field])?;
+                let mut truth_cloud = PointCloud::from_positions(carried.cloud.positions.clone());
+                synth::attach_ground_truth(&mut truth_cloud, &features, true);
+                let truth = truth_cloud
+                    .attribute_f32("sharpness_gt")
+                    .map(<[f32]>::to_vec)
+                    .unwrap_or_default();
+                let field_of = |r: &crate::pipeline::Run| {
+                    r.cloud
+                        .attribute_f32("sharpness")
+                        .map(<[f32]>::to_vec)
+                        .unwrap_or_default()
+                };
+                // The carried field's extra seconds over a plain upsampling are its share.
+                let carry_field = t_field + (t_carry - t_up).max(0.0);
+                for (path, r, seconds, field_seconds) in [
+                    ("refined", &carried, t_field + t_carry, carry_field),
+                    ("recomputed", &recomputed, t_up + t_re, t_re),
+                ] {
+                    rows.push(SrRow {
+                        mesh: name.clone(),
+                        method: model.clone(),
+                        factor,
+                        path,
+                        score: Score::of(&field_of(r), &truth),
+                        seconds,
+                        field_seconds,
+                    });
+                }
+            }
+        }
+        progress.report("eval-upsample", (fi + 1) as f32 / files.len() as f32);
+    }
+    println!("| factor | method | field | SSE ratio | recall | FPR | s | field s | meshes |");
+    println!("|---|---|---|---|---|---|---|---|---|");
+    for &factor in &a.factor {
+        for m in &names {
+            for path in ["refined", "recomputed"] {
+                let sel: Vec<&SrRow> = rows
+                    .iter()
+                    .filter(|r| r.factor == factor && &r.method == m && r.path == path)
+                    .collect();
+                let n = sel.len().max(1) as f64;
+                let mean = |f: &dyn Fn(&SrRow) -> f64| sel.iter().map(|r| f(r)).sum::<f64>() / n;
+                println!(
+                    "| {factor}× | {m} | {path} | {:.3} | {:.3} | {:.4} | {:.2} | {:.2} | {} |",
+                    mean(&|r| r.score.sse_ratio),
+                    mean(&|r| r.score.recall),
+                    mean(&|r| r.score.fpr),
+                    mean(&|r| r.seconds),
+                    mean(&|r| r.field_seconds),
+                    sel.len()
+                );
+            }
+        }
+    }
+    if let Some(path) = &a.json {
+        let report = serde_json::json!({
+            "settings": {"points": a.points, "factors": a.factor, "mode": a.mode, "seed": a.seed,
+                          "methods": names, "sharpness_model": sharpness_model},
             "rows": rows,
         });
         let text = serde_json::to_string_pretty(&report).unwrap_or_default();

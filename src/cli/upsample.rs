@@ -19,13 +19,15 @@ pub struct Args {
     /// Exact total instead of the mode's pattern: the output holds N × the input's points.
     #[arg(long, value_name = "N")]
     factor: Option<usize>,
-    /// Give the new points a `sharpness` too (computed on the input first when it has none).
+    /// Give the new points a `sharpness` too: the input's field (computed first when it has
+    /// none) carried to them, and recomputed on the new cloud where it puts an edge near.
     #[arg(long)]
     sharpness: bool,
     /// Super-resolution model.
     #[arg(long, default_value_t = defaults::upsample_model())]
     model: String,
-    /// Sharpness model, used with --sharpness when the input has no `sharpness`.
+    /// Sharpness model, used with --sharpness (for the input when it has no `sharpness`, and
+    /// to refine the carried field).
     #[arg(long, default_value_t = defaults::model())]
     sharpness_model: String,
 }

@@ -116,6 +116,90 @@ pub fn midpoints(positions: &[Vec3], factor: usize, k: usize) -> Vec<Vec3> {
     out
 }
 
+/// Baseline B1: the points after the first `keep` (the input) projected onto a quadric (jet of
+/// order 2) fitted to their `k` nearest input points, in the PCA frame of those neighbours.
+pub fn jet_project(points: &[Vec3], keep: usize, k: usize) -> Vec<Vec3> {
+    let input = &points[..keep.min(points.len())];
+    let tree = KdTree::new(input);
+    let moved: Vec<Vec3> = points[input.len()..]
+        .par_iter()
+        .map(|q| {
+            let nb: Vec<u32> = tree.knn(*q, k).into_iter().map(|(j, _)| j).collect();
+            jet(input, &nb, *q).unwrap_or(*q)
+        })
+        .collect();
+    let mut out = input.to_vec();
+    out.extend(moved);
+    out
+}
+
+/// `q` moved along the neighbours' PCA normal onto their least-squares quadric h(u, v); None
+/// when the fit is singular (fewer than 6 neighbours, or all on a curve).
+fn jet(positions: &[Vec3], nb: &[u32], q: Vec3) -> Option<Vec3> {
+    let (c, cov, n) = crate::core::normals::covariance(nb.iter().map(|&j| positions[j as usize]));
+    if n < 6 {
+        return None;
+    }
+    let (_, axes) = crate::core::normals::sym_eigen(cov);
+    let (w, t) = (axes[0], axes[2]);
+    if w == Vec3::ZERO || t == Vec3::ZERO {
+        return None;
+    }
+    let b = w.cross(t);
+    // Neighbourhood scale, so the normal equations stay well conditioned.
+    let scale = nb
+        .iter()
+        .map(|&j| positions[j as usize].distance(c))
+        .fold(0f32, f32::max)
+        .max(1e-12);
+    let basis = |p: Vec3| {
+        let d = (p - c) / scale;
+        let (u, v) = (d.dot(t) as f64, d.dot(b) as f64);
+        ([1.0, u, v, u * u, u * v, v * v], d.dot(w) as f64)
+    };
+    let mut m = [[0f64; 6]; 6];
+    let mut y = [0f64; 6];
+    for &j in nb {
+        let (x, h) = basis(positions[j as usize]);
+        for r in 0..6 {
+            for cc in 0..6 {
+                m[r][cc] += x[r] * x[cc];
+            }
+            y[r] += x[r] * h;
+        }
+    }
+    let a = solve(m, y)?;
+    let (x, _) = basis(q);
+    let h: f64 = x.iter().zip(&a).map(|(x, a)| x * a).sum();
+    let d = (q - c) / scale;
+    Some(c + (t * d.dot(t) + b * d.dot(b) + w * h as f32) * scale)
+}
+
+/// Gaussian elimination with partial pivoting; None when singular.
+fn solve<const N: usize>(mut m: [[f64; N]; N], mut y: [f64; N]) -> Option<[f64; N]> {
+    for col in 0..N {
+        let piv = (col..N).max_by(|&a, &b| m[a][col].abs().total_cmp(&m[b][col].abs()))?;
+        if m[piv][col].abs() < 1e-12 {
+            return None;
+        }
+        m.swap(col, piv);
+        y.swap(col, piv);
+        for r in col + 1..N {
+            let f = m[r][col] / m[col][col];
+            for cc in col..N {
+                m[r][cc] -= f * m[col][cc];
+            }
+            y[r] -= f * y[col];
+        }
+    }
+    let mut x = [0f64; N];
+    for r in (0..N).rev() {
+        let s: f64 = (r + 1..N).map(|cc| m[r][cc] * x[cc]).sum();
+        x[r] = (y[r] - s) / m[r][r];
+    }
+    Some(x)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -135,6 +219,24 @@ mod tests {
         assert!((a.cd - b.cd).abs() < 0.05 * a.cd, "{a:?} {b:?}");
         assert!(a.p2f < 0.002 && (b.p2f - 0.02).abs() < 0.003, "{a:?} {b:?}");
         assert!(a.hd >= a.cd);
+    }
+
+    #[test]
+    fn jet_projection_puts_chords_back_on_the_sphere() {
+        let mesh = unit_mesh(&shapes::icosphere(1.0, 5));
+        let input = sample_poisson(&mesh, 800, 4).positions;
+        let b0 = midpoints(&input, 4, 8);
+        let b1 = jet_project(&b0, input.len(), 16);
+        assert_eq!(&b1[..input.len()], &input[..]);
+        let err = |v: &[Vec3]| {
+            v[input.len()..]
+                .iter()
+                .map(|p| (p.length() - 1.0).abs())
+                .sum::<f32>()
+                / (v.len() - input.len()) as f32
+        };
+        // The sphere is a quadric: a jet fit removes most of the chords' sag.
+        assert!(err(&b1) < 0.25 * err(&b0), "{} vs {}", err(&b1), err(&b0));
     }
 
     #[test]

@@ -22,6 +22,19 @@ pub fn compute(
     radius: f32,
     progress: &Progress,
 ) -> Result<Vec<f32>, InferError> {
+    let all: Vec<u32> = (0..c.positions.len() as u32).collect();
+    compute_at(c, model, radius, &all, progress)
+}
+
+/// The field at the points `at` of the cloud only (one value per index, in that order), with
+/// neighbourhoods of radius `radius`·δ over the whole cloud.
+pub fn compute_at(
+    c: &Cloud,
+    model: &Model,
+    radius: f32,
+    at: &[u32],
+    progress: &Progress,
+) -> Result<Vec<f32>, InferError> {
     let spec = Spec::from_contract(&model.entry.representation).map_err(|message| {
         InferError::Representation {
             name: model.entry.name.clone(),
@@ -29,9 +42,9 @@ pub fn compute(
         }
     })?;
     let surface = c.surface();
-    let (n, len, k) = (c.positions.len(), spec.len(), spec.size);
+    let (n, len, k) = (at.len(), spec.len(), spec.size);
     let mut out = Vec::with_capacity(n);
-    let mut input = vec![0f32; BATCH * len];
+    let mut input = vec![0f32; BATCH.min(n.max(1)) * len];
     for start in (0..n).step_by(BATCH) {
         if progress.is_cancelled() {
             break;
@@ -41,7 +54,7 @@ pub fn compute(
             .par_chunks_mut(len)
             .enumerate()
             .for_each_init(representation::Scratch::default, |s, (j, row)| {
-                let i = start + j;
+                let i = at[start + j] as usize;
                 representation::build_into(&spec, c, &surface, i, radius, 0.0, 0, s, row);
             });
         let y = model.run(&[b, 1, k, k], &input[..b * len])?;

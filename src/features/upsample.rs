@@ -6,8 +6,8 @@
 //! The three modes of §5.2.3 place a fixed grid per point (their pixel pattern on a 64-pixel
 //! map, read from the model's map by bilinear interpolation whatever its size). A requested
 //! factor instead fills each point's own cell (the part of its tangent plane nearer to it than
-//! to its neighbours) with a share of the new points proportional to the cell's area, spread
-//! by farthest-point selection, so the total is exact and neighbours do not pile up points.
+//! to its neighbours) with factor − 1 new points spread by farthest-point selection, so the
+//! total is exact and neighbours do not pile up points.
 
 use glam::Vec3;
 use rayon::prelude::*;
@@ -295,29 +295,6 @@ fn cell_step(factor: usize) -> f32 {
     1.0 / (3.0 * (factor as f32).sqrt()).ceil().max(8.0)
 }
 
-/// How many new points each seed gets: (`factor` − 1)·n in all, shared by area with the
-/// largest remainders rounded up (ties to the lower index).
-fn shares(areas: &[f64], factor: usize) -> Vec<usize> {
-    let n = areas.len();
-    let total = (factor - 1) * n;
-    let sum: f64 = areas.iter().sum();
-    if sum.is_nan() || sum <= 0.0 {
-        return vec![factor - 1; n];
-    }
-    let exact: Vec<f64> = areas.iter().map(|&a| a * total as f64 / sum).collect();
-    let mut out: Vec<usize> = exact.iter().map(|e| e.floor() as usize).collect();
-    let left = total - out.iter().sum::<usize>();
-    let mut order: Vec<usize> = (0..n).collect();
-    order.sort_by(|&a, &b| {
-        let (ra, rb) = (exact[a] - exact[a].floor(), exact[b] - exact[b].floor());
-        rb.total_cmp(&ra).then(a.cmp(&b))
-    });
-    for &i in order.iter().take(left) {
-        out[i] += 1;
-    }
-    out
-}
-
 /// New points for the cloud `positions` (with oriented `normals`, k-d `tree`, spacing
 /// `delta`): every point's dense map from `model`, read off by the mode's grid or, with a
 /// factor, inside the point's cell.
@@ -340,34 +317,28 @@ pub fn upsample(
         max_neighbours: MAX_NEIGHBOURS_SPARSE,
         seed: 0,
     };
-    // Per-seed offsets in δ: the mode's grid, or the share of the factor in the seed's cell.
-    // The area a point stands for, from its distance to the 6th nearest in space: normals
-    // can be wrong where a part is thin, distances cannot.
-    let counts: Option<Vec<usize>> = p.factor.map(|factor| {
-        let areas = progress.map_indexed(n, "upsample: cells", |i| {
-            tree.knn(positions[i], 7)
-                .last()
-                .map_or(0.0, |(_, d2)| *d2 as f64)
-        });
-        shares(&areas, factor)
-    });
+    // Per-seed offsets in δ: the mode's grid, or factor − 1 points in the seed's cell. The
+    // input is area-uniform on average, so each seed stands for the same area; per-seed
+    // estimates (a k-th neighbour distance, the cell's area) were measured to bias the count
+    // on thin parts, whose cells are clipped small (docs/results.md).
+    let per_seed = p.factor.map(|f| f - 1);
     let offsets = |i: usize| -> Vec<(f32, f32)> {
-        match (&counts, p.factor) {
-            (Some(c), Some(factor)) => {
-                // A cell too small for its share is sampled more finely.
+        match (per_seed, p.factor) {
+            (Some(want), Some(factor)) => {
+                // A cell too small for its points is sampled more finely.
                 let mut step = cell_step(factor);
                 let mut cl = cell(positions, normals, tree, &frame(i), delta, step);
                 for _ in 0..4 {
-                    if cl.cand.len() >= c[i] {
+                    if cl.cand.len() >= want {
                         break;
                     }
                     step *= 0.5;
                     cl = cell(positions, normals, tree, &frame(i), delta, step);
                 }
-                let mut picked = spread(&cl, c[i]);
-                // Only a cell with no room at all (a duplicate-free point with every neighbour
-                // on it) is left short: its points go on the seed, so the count holds.
-                picked.resize(c[i], (0.0, 0.0));
+                let mut picked = spread(&cl, want);
+                // Only a cell with no room at all (every neighbour on the seed) is left short:
+                // its points go on the seed, so the count holds.
+                picked.resize(want, (0.0, 0.0));
                 picked
             }
             _ => {
@@ -450,29 +421,25 @@ pub fn interpolate(tree: &KdTree, field: &[f32], queries: &[Vec3]) -> Vec<f32> {
         .collect()
 }
 
-/// Re-expresses a sharpness field max(0, 1 − d/(4δ)) measured with spacing `from` in spacing
-/// `to`, so that it keeps meaning the same distance to the edge on the denser cloud.
-pub fn rescale_field(s: &mut [f32], from: f32, to: f32) {
-    if !(from > 0.0 && to > 0.0) {
-        return;
-    }
-    let k = from / to;
-    for v in s.iter_mut() {
-        *v = (1.0 - (1.0 - *v) * k).clamp(0.0, 1.0);
-    }
+/// Margin of the refinement band beyond the field's own reach, in δ of the input.
+pub const BAND_MARGIN: f32 = 2.0;
+
+/// Points whose carried field `s` (max(0, 1 − d/(4·`from`)) in the input's spacing `from`) puts
+/// an edge within 4·`to` + [`BAND_MARGIN`]·`from`: where the field in the new spacing `to` can
+/// be non-zero, with a margin for the input field's own error.
+pub fn band(s: &[f32], from: f32, to: f32) -> Vec<u32> {
+    let reach = 4.0 * to + BAND_MARGIN * from;
+    (0..s.len() as u32)
+        .filter(|&i| {
+            let v = s[i as usize];
+            v > 0.0 && 4.0 * from * (1.0 - v) < reach
+        })
+        .collect()
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn shares_add_up_to_the_factor_and_follow_the_areas() {
-        let s = shares(&[10.0, 10.0, 20.0, 0.0, 13.0], 4);
-        assert_eq!(s.iter().sum::<usize>(), 15);
-        assert!(s[2] > s[0] && s[3] == 0, "{s:?}");
-        assert_eq!(shares(&[0.0, 0.0], 3), vec![2, 2]);
-    }
 
     #[test]
     fn a_cell_on_a_square_lattice_is_the_square_around_the_point() {
@@ -620,6 +587,14 @@ mod tests {
         assert_eq!(hull, vec![(-1.0, 0.0), (1.0, 0.0), (0.0, 1.0)]);
         assert!(inside(&hull, (0.1, 0.3)) && !inside(&hull, (0.0, -0.1)));
         assert!(inside(&convex_hull(&[(1.0, 1.0)]), (5.0, 5.0)));
+    }
+
+    #[test]
+    fn the_band_holds_the_points_the_field_puts_within_reach() {
+        // Input spacing 2, new spacing 1: reach 4 + 4 = 8, so s > 1 − 8/8 = 0.
+        assert_eq!(band(&[0.0, 0.01, 0.5, 1.0], 2.0, 1.0), vec![1, 2, 3]);
+        // New spacing 0.25 (16×): reach 1 + 4 = 5 of 8, so s > 0.375.
+        assert_eq!(band(&[0.3, 0.375, 0.4, 0.9], 2.0, 0.25), vec![2, 3]);
     }
 
     #[test]
