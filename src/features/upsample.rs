@@ -593,7 +593,7 @@ mod tests {
     fn the_band_holds_the_points_the_field_puts_within_reach() {
         // Input spacing 2, new spacing 1: reach 4 + 4 = 8, so s > 1 − 8/8 = 0.
         assert_eq!(band(&[0.0, 0.01, 0.5, 1.0], 2.0, 1.0), vec![1, 2, 3]);
-        // New spacing 0.25 (16×): reach 1 + 4 = 5 of 8, so s > 0.375.
+        // New spacing 0.25 (8 times finer): reach 1 + 4 = 5 of 8, so s > 0.375.
         assert_eq!(band(&[0.3, 0.375, 0.4, 0.9], 2.0, 0.25), vec![2, 3]);
     }
 
