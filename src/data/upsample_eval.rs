@@ -184,10 +184,11 @@ fn solve<const N: usize>(mut m: [[f64; N]; N], mut y: [f64; N]) -> Option<[f64; 
         }
         m.swap(col, piv);
         y.swap(col, piv);
+        let pivot = m[col];
         for r in col + 1..N {
-            let f = m[r][col] / m[col][col];
-            for cc in col..N {
-                m[r][cc] -= f * m[col][cc];
+            let f = m[r][col] / pivot[col];
+            for (x, p) in m[r][col..].iter_mut().zip(&pivot[col..]) {
+                *x -= f * p;
             }
             y[r] -= f * y[col];
         }
