@@ -321,10 +321,10 @@ pub fn upsample(
     // input is area-uniform on average, so each seed stands for the same area; per-seed
     // estimates (a k-th neighbour distance, the cell's area) were measured to bias the count
     // on thin parts, whose cells are clipped small (docs/results.md).
-    let per_seed = p.factor.map(|f| f - 1);
     let offsets = |i: usize| -> Vec<(f32, f32)> {
-        match (per_seed, p.factor) {
-            (Some(want), Some(factor)) => {
+        match p.factor {
+            Some(factor) => {
+                let want = factor - 1;
                 // A cell too small for its points is sampled more finely.
                 let mut step = cell_step(factor);
                 let mut cl = cell(positions, normals, tree, &frame(i), delta, step);
@@ -341,7 +341,7 @@ pub fn upsample(
                 picked.resize(want, (0.0, 0.0));
                 picked
             }
-            _ => {
+            None => {
                 let (m, h) = p.mode.grid();
                 let c = (m as f32 - 1.0) * 0.5;
                 (0..m * m)
