@@ -9,7 +9,13 @@ same support, 8·δ_in, where δ_in is the median nearest-neighbour distance of 
 as it is (what `crease smooth --radius 8` uses). Each output is scored by `crease eval --json`
 (§6.2 protocol). Writes a Markdown table to stdout and JSON rows to --json.
 
+With `--parts DIR` (a training/cadgen split) the cases are generated parts instead, and every
+output is also scored against the exact sharp curves (`crease eval --clean`): D2M in δ_clean
+split by the clean sample's distance to the nearest curve, and the placed edge points' distance
+to the curves and coverage of them (issue #14).
+
 Usage: eval/compare_smoothing.py --crease target/release/crease --out /tmp/cmp
+       eval/compare_smoothing.py --parts data/cad/test --limit 10 --points 30000 --noise 1.5,3
 """
 import argparse
 import json
@@ -68,36 +74,64 @@ def bilateral(pts, nrm, delta, iterations=3):
     return out
 
 
+def score(crease, path, ref, clean):
+    r = json.loads(run([crease, "eval", path, "--reference", ref, "--clean", clean, "--json"]).stdout)
+    f = r["features"]
+    near, mid, far = f["bins"]
+    e = f["edge_points"]
+    return {"d2m_mean": r["d2m"]["mean"], "d2m_max": r["d2m"]["max"], "hd": r["hd"], "cd": r["cd"],
+            "delta_clean": f["delta_clean"], "all_mean": f["all"]["d2m_mean"],
+            "all_max": f["all"]["d2m_max"], "near_mean": near["d2m_mean"], "near_max": near["d2m_max"],
+            "near_count": near["count"], "mid_mean": mid["d2m_mean"], "far_mean": far["d2m_mean"],
+            "edge_count": e["count"], "edge_mean": e["distance_mean"], "edge_max": e["distance_max"],
+            "edge_coverage": e["coverage"]}
+
+
+def cases(a):
+    """(reference mesh, name) pairs: the repo meshes, or the first --limit parts of --parts."""
+    if a.parts:
+        names = sorted(f for f in os.listdir(a.parts) if f.endswith(".obj"))[: a.limit]
+        return [(os.path.join(a.parts, f), os.path.splitext(f)[0]) for f in names]
+    names = a.only.split(",") if a.only else MESHES
+    return [(os.path.join(a.meshes, m), os.path.splitext(m)[0]) for m in names]
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--crease", default="target/release/crease")
     ap.add_argument("--meshes", default="../shared/data/meshes")
+    ap.add_argument("--parts", default=None,
+                    help="a training/cadgen split (NAME.obj + NAME.curves.ply) instead of --meshes")
+    ap.add_argument("--limit", type=int, default=10, help="parts taken from --parts, in name order")
     ap.add_argument("--out", default="/tmp/crease-compare")
     ap.add_argument("--points", type=int, default=20000)
+    ap.add_argument("--noise", default=",".join(map(str, NOISE)), help="σ in δ_clean, comma-separated")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--json", default=None)
     ap.add_argument("--only", default=None, help="comma-separated mesh names")
     ap.add_argument("--variant", action="append", default=[],
                     help="extra Crease run, NAME=ARGS (e.g. 'crease-2pass=--iterations 2'); repeatable")
+    ap.add_argument("--no-default", action="store_true", help="run only the --variant Crease runs")
+    ap.add_argument("--reuse", action="store_true",
+                    help="keep inputs and peer outputs already in --out (same arguments) instead of rerunning them")
     a = ap.parse_args()
     os.makedirs(a.out, exist_ok=True)
-    meshes = a.only.split(",") if a.only else MESHES
     rows = []
-    for mesh in meshes:
-        ref = os.path.join(a.meshes, mesh)
-        stem = os.path.splitext(mesh)[0]
-        for k in NOISE:
+    for ref, stem in cases(a):
+        for k in [float(x) for x in a.noise.split(",")]:
             base = os.path.join(a.out, f"{stem}-{k}")
-            run([a.crease, "sample", ref, "-o", base + "-gt.ply", "--points", str(a.points),
-                 "--noise", str(k), "--seed", str(a.seed)])
-            run([a.crease, "convert", base + "-gt.ply", base + "-in.bin", "--out-layout", "xyz"])
-            run([a.crease, "normals", base + "-in.bin", "-o", base + "-n.ply"])
-            run([a.crease, "convert", base + "-n.ply", base + "-n.xyz"])
+            if not (a.reuse and os.path.exists(base + "-n.xyz")):
+                for noise, path in [(0.0, base + "-clean.ply"), (k, base + "-gt.ply")]:
+                    run([a.crease, "sample", ref, "-o", path, "--points", str(a.points),
+                         "--noise", str(noise), "--seed", str(a.seed)])
+                run([a.crease, "convert", base + "-gt.ply", base + "-in.bin", "--out-layout", "xyz"])
+                run([a.crease, "normals", base + "-in.bin", "-o", base + "-n.ply"])
+                run([a.crease, "convert", base + "-n.ply", base + "-n.xyz"])
             delta = json.loads(run([a.crease, "info", base + "-n.ply", "--json"]).stdout)["delta"]
             pts, nrm = load_xyz(base + "-n.xyz")
             outputs = {"noisy input": base + "-n.xyz"}
             times = {}
-            for v in ["crease="] + a.variant:
+            for v in ([] if a.no_default else ["crease="]) + a.variant:
                 name, _, extra = v.partition("=")
                 t = time.time()
                 run([a.crease, "smooth", base + "-n.ply", "-o", base + f"-{name}.ply"] + extra.split())
@@ -106,30 +140,61 @@ def main():
             for name, fn in [("rimls", lambda: rimls_apss(pts, nrm, delta, "rimls")),
                              ("apss", lambda: rimls_apss(pts, nrm, delta, "apss")),
                              ("cgal-bilateral", lambda: bilateral(pts, nrm, delta))]:
+                path = base + f"-{name}.xyz"
+                if a.reuse and os.path.exists(path):
+                    outputs[name] = path
+                    continue
                 t = time.time()
                 try:
                     res = fn()
                     times[name] = time.time() - t
-                    save_xyz(base + f"-{name}.xyz", res)
-                    outputs[name] = base + f"-{name}.xyz"
+                    save_xyz(path, res)
+                    outputs[name] = path
                 except Exception as e:  # a peer failing is reported, not fatal
-                    print(f"{mesh} {k}: {name} failed: {e}", file=sys.stderr)
+                    print(f"{stem} {k}: {name} failed: {e}", file=sys.stderr)
             for name, path in outputs.items():
-                r = json.loads(run([a.crease, "eval", path, "--reference", ref, "--json"]).stdout)
                 row = {"mesh": stem, "noise": k, "method": name, "delta_in": delta,
-                       "d2m_mean": r["d2m"]["mean"], "d2m_max": r["d2m"]["max"],
-                       "hd": r["hd"], "cd": r["cd"], "seconds": times.get(name)}
+                       "seconds": times.get(name)}
+                row.update(score(a.crease, path, ref, base + "-clean.ply"))
                 rows.append(row)
                 print(json.dumps(row), file=sys.stderr, flush=True)
-    print("| mesh | noise | method | D2M mean | D2M max | HD | CD | s |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("D2M in δ_clean: all points (mean / max), by the clean sample's distance to the nearest "
+          "true sharp curve (< 2δ, 2–6δ, ≥ 6δ: means); placed edge points: count, distance to the "
+          "curves (mean / max), share of curve length within 1δ.\n")
+    print("| mesh | noise | method | all mean / max | < 2δ | 2–6δ | ≥ 6δ | edge pts | edge dist mean / max | cover | s |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         s = "" if r["seconds"] is None else f"{r['seconds']:.1f}"
-        print(f"| {r['mesh']} | {r['noise']}δ | {r['method']} | {r['d2m_mean']:.3e} | "
-              f"{r['d2m_max']:.3e} | {r['hd']:.3e} | {r['cd']:.3e} | {s} |")
+        print(f"| {r['mesh']} | {r['noise']}δ | {r['method']} | {r['all_mean']:.3f} / {r['all_max']:.2f} | "
+              f"{r['near_mean']:.3f} | {r['mid_mean']:.3f} | {r['far_mean']:.3f} | {r['edge_count']} | "
+              f"{r['edge_mean']:.2f} / {r['edge_max']:.2f} | {100 * r['edge_coverage']:.0f}% | {s} |")
+    print()
+    print_ratios(rows)
     if a.json:
         with open(a.json, "w") as f:
             json.dump(rows, f, indent=1)
+
+
+PEERS = ("rimls", "apss", "cgal-bilateral")
+
+
+def print_ratios(rows):
+    """Each Crease method against the best peer of its case: all-points mean, max, near-edge mean."""
+    by_case = {}
+    for r in rows:
+        by_case.setdefault((r["mesh"], r["noise"]), []).append(r)
+    print("| mesh | noise | method | all mean / best peer | max / best peer | < 2δ mean / best peer |")
+    print("|---|---|---|---|---|---|")
+    for (mesh, k), rs in by_case.items():
+        peers = [r for r in rs if r["method"] in PEERS]
+        if not peers:
+            continue
+        best = {f: min(p[f] for p in peers) for f in ("all_mean", "all_max", "near_mean")}
+        for r in rs:
+            if r["method"] in PEERS or r["method"] == "noisy input":
+                continue
+            cell = [f"{r[f] / best[f]:.2f}" if best[f] > 0 else "-" for f in ("all_mean", "all_max", "near_mean")]
+            print(f"| {mesh} | {k}δ | {r['method']} | {' | '.join(cell)} |")
 
 
 if __name__ == "__main__":

@@ -364,9 +364,8 @@ impl Stage {
     /// (smooth, segment, edges).
     fn field_model(&self) -> Option<&str> {
         match self {
-            Stage::Smooth { model, .. }
-            | Stage::Segment { model, .. }
-            | Stage::Edges { model, .. } => Some(model),
+            Stage::Smooth { model, method, .. } if method.needs_sharpness() => Some(model),
+            Stage::Segment { model, .. } | Stage::Edges { model, .. } => Some(model),
             _ => None,
         }
     }
@@ -490,6 +489,9 @@ impl Run {
                 s_min,
                 ..
             } => {
+                // A method that reads no field still needs normals.
+                self.need(stage.name(), 8)?;
+                self.ensure_normals(progress)?;
                 let p = smooth::Params {
                     radius: *radius,
                     s_min: *s_min,
@@ -796,10 +798,12 @@ impl Run {
         cloud.positions = out.positions;
         cloud.normals = Some(out.normals);
         cloud.append(&out.edge_positions, &out.edge_normals);
-        s.extend_from_slice(&out.edge_sharpness);
         edge.resize(cloud.len(), 1);
-        // Lengths match by construction.
-        let _ = cloud.set_attribute("sharpness", AttrData::F32(s));
+        // Lengths match by construction. A method that read no field leaves none behind.
+        if !s.is_empty() {
+            s.extend_from_slice(&out.edge_sharpness);
+            let _ = cloud.set_attribute("sharpness", AttrData::F32(s));
+        }
         let _ = cloud.set_attribute("edge", AttrData::U32(edge));
         self.moved();
         Ok(())

@@ -1196,3 +1196,75 @@ fn eval_upsample_scores_the_model_and_the_baseline_and_dataset_upsample_writes_p
         "needs meshes",
     );
 }
+
+#[test]
+fn sheets_smooth_without_a_field_and_eval_splits_d2m_by_distance_to_the_curves() {
+    let f = Fixture::new();
+    cube_curves(&f.p("cube.curves.ply"), None);
+    let cube = f.p("cube.obj");
+    for (noise, out) in [("0", "clean.ply"), ("1.5", "noisy.ply")] {
+        ok(&[
+            "sample",
+            &cube,
+            "-o",
+            &f.p(out),
+            "--points",
+            "20000",
+            "--noise",
+            noise,
+            "--seed",
+            "2",
+        ]);
+    }
+    // Bare points: the method computes normals and reads no sharpness.
+    ok(&["convert", &f.p("noisy.ply"), &f.p("bare.bin")]);
+    ok(&[
+        "smooth",
+        &f.p("bare.bin"),
+        "-o",
+        &f.p("sheets.ply"),
+        "--method",
+        "sheets",
+        "--iterations",
+        "3",
+    ]);
+    let out = crease::io::read_cloud(Path::new(&f.p("sheets.ply")), &Default::default()).unwrap();
+    assert!(
+        out.attribute("sharpness").is_none(),
+        "no field was computed"
+    );
+    assert!(out.len() > 20_000, "no edge points");
+    let score = |path: &str| {
+        json(&ok(&[
+            "eval",
+            path,
+            "--reference",
+            &cube,
+            "--clean",
+            &f.p("clean.ply"),
+            "--json",
+        ]))["features"]
+            .clone()
+    };
+    let (before, after) = (score(&f.p("noisy.ply")), score(&f.p("sheets.ply")));
+    let near = |r: &serde_json::Value| r["bins"][0]["d2m_mean"].as_f64().unwrap();
+    assert_eq!(before["bins"].as_array().unwrap().len(), 3);
+    assert!(near(&after) < 0.5 * near(&before), "{before} -> {after}");
+    let e = &after["edge_points"];
+    assert!(e["count"].as_u64().unwrap() > 100, "{e}");
+    assert!(e["distance_mean"].as_f64().unwrap() < 1.0, "{e}");
+    assert!(e["coverage"].as_f64().unwrap() > 0.3, "{e}");
+    assert_eq!(before["edge_points"]["count"], 0);
+    // The clean cloud must hold the evaluated points' sources.
+    assert_bad_input(
+        &[
+            "eval",
+            &f.p("clean.ply"),
+            "--reference",
+            &cube,
+            "--clean",
+            &f.p("sheets.ply"),
+        ],
+        "fewer than",
+    );
+}

@@ -1,12 +1,17 @@
 //! `crease eval`: D2M, Hausdorff and Chamfer distance against a reference mesh (§6.2).
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+
+use glam::Vec3;
 
 use super::{CliError, InputArgs};
 use crate::core::mesh::MeshIndex;
 use crate::core::progress::Progress;
 use crate::core::sampling;
-use crate::data::eval;
+use crate::core::spatial::{delta, KdTree};
+use crate::data::curves::CurveIndex;
+use crate::data::dataset::curves_beside;
+use crate::data::{eval, smooth_score, synth};
 use crate::io;
 
 /// Arguments of `crease eval`.
@@ -20,6 +25,15 @@ pub struct Args {
     /// Print JSON.
     #[arg(long)]
     json: bool,
+    /// The clean samples the evaluated points were made from, in the same order: also split
+    /// D2M by each clean sample's distance to the nearest sharp curve, in δ of the clean
+    /// samples, and score the extra points after them as placed edge points.
+    #[arg(long, value_name = "CLOUD")]
+    clean: Option<PathBuf>,
+    /// The reference's exact sharp curves for `--clean` (default: `NAME.curves.ply` beside
+    /// the reference as training/cadgen writes it, else its edges with dihedral angles over 30°).
+    #[arg(long, value_name = "CURVES.ply", requires = "clean")]
+    curves: Option<PathBuf>,
     /// Seed for subsampling and surface samples.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -46,9 +60,20 @@ pub fn run(a: Args, progress: &Progress) -> Result<(), CliError> {
         let world: Vec<_> = (0..c.len()).map(|i| c.world(i).as_vec3()).collect();
         eval::evaluate(&world, &idx, a.seed)
     };
+    let features = match &a.clean {
+        Some(clean) => Some(score_features(&a, clean, &idx)?),
+        None => None,
+    };
     progress.report("evaluating", 1.0);
     if a.json {
-        println!("{}", serde_json::to_string(&report).unwrap_or_default());
+        let mut v = serde_json::to_value(&report).unwrap_or_default();
+        if let (Some(f), Some(obj)) = (&features, v.as_object_mut()) {
+            obj.insert(
+                "features".into(),
+                serde_json::to_value(f).unwrap_or_default(),
+            );
+        }
+        println!("{v}");
     } else {
         let d = report.d2m;
         println!(
@@ -58,6 +83,65 @@ pub fn run(a: Args, progress: &Progress) -> Result<(), CliError> {
         println!("HD   {:.6e}", report.hd);
         println!("CD   {:.6e}", report.cd);
         println!("N    {}", report.n_samples);
+        if let Some(f) = features {
+            println!(
+                "by distance of the clean sample to a sharp curve (D2M in δ = {:.6e}):",
+                f.delta_clean
+            );
+            for b in &f.bins {
+                let to = b.to.map_or("∞".to_string(), |t| format!("{t}δ"));
+                println!(
+                    "  {}δ–{to}: {} points, mean {:.4}, max {:.4}",
+                    b.from, b.count, b.d2m_mean, b.d2m_max
+                );
+            }
+            let e = &f.edge_points;
+            println!(
+                "edge points: {}, distance to the curves mean {:.4}δ max {:.4}δ, {:.1}% of the curve length within 1δ",
+                e.count,
+                e.distance_mean,
+                e.distance_max,
+                100.0 * e.coverage
+            );
+        }
     }
     Ok(())
+}
+
+/// The split D2M and edge-point scores of the evaluated cloud against exact curves.
+fn score_features(
+    a: &Args,
+    clean: &Path,
+    idx: &MeshIndex,
+) -> Result<smooth_score::SmoothScore, CliError> {
+    let segs = match a.curves.clone().or_else(|| curves_beside(&a.reference)) {
+        Some(path) => io::read_curves(&path)?
+            .into_iter()
+            .map(|[p, q]| (p, q))
+            .collect(),
+        None => synth::mesh_features(idx.mesh(), synth::DIHEDRAL_DEGREES)
+            .into_iter()
+            .filter_map(|f| match f {
+                synth::Feature::Segment(p, q) => Some((p, q)),
+                _ => None,
+            })
+            .collect(),
+    };
+    let curves = CurveIndex::new(segs);
+    let world = |c: &crate::core::cloud::PointCloud| -> Vec<Vec3> {
+        (0..c.len()).map(|i| c.world(i).as_vec3()).collect()
+    };
+    let clean_pts = world(&a.read.read(clean)?);
+    let out = world(&a.read.read(&a.points)?);
+    let d = delta(&clean_pts, &KdTree::new(&clean_pts));
+    smooth_score::score(&clean_pts, &out, idx, &curves, d).ok_or_else(|| {
+        CliError::Usage(format!(
+            "{} holds {} points, fewer than the {} clean samples in {}: pass the cloud the \
+             evaluated points were made from",
+            a.points.display(),
+            out.len(),
+            clean_pts.len(),
+            clean.display()
+        ))
+    })
 }

@@ -16,6 +16,7 @@ use crate::core::mesh::TriMesh;
 use crate::core::sampling::{poisson_select, subset, SampleMethod};
 use crate::core::seed::run_rng;
 use crate::core::spatial::{delta, KdTree};
+use crate::data::curves::CurveIndex;
 
 /// Sharpness tapers to 0 at this distance from a feature, in δ.
 pub const TAPER: f32 = 4.0;
@@ -606,25 +607,12 @@ pub fn ground_truth_segments(points: &[Vec3], features: &[Feature], delta: f32) 
             }
         })
         .collect();
-    if segs.is_empty() {
-        return vec![0.0; points.len()];
-    }
-    let mids: Vec<Vec3> = segs.iter().map(|(a, b)| (*a + *b) * 0.5).collect();
-    let half = segs
-        .iter()
-        .map(|(a, b)| a.distance(*b) * 0.5)
-        .fold(0.0, f32::max);
-    let tree = KdTree::new(&mids);
+    let curves = CurveIndex::new(segs);
     let reach = TAPER * delta;
     points
         .par_iter()
         .map_init(Vec::new, |buf, p| {
-            tree.within_into(*p, reach + half, buf);
-            let d = buf
-                .iter()
-                .map(|&i| Feature::Segment(segs[i as usize].0, segs[i as usize].1).distance(*p))
-                .fold(f32::INFINITY, f32::min);
-            (1.0 - d / reach).max(0.0)
+            (1.0 - curves.distance_within(*p, reach, buf) / reach).max(0.0)
         })
         .collect()
 }

@@ -6,6 +6,8 @@ pub mod field;
 pub mod infer;
 pub mod segment;
 pub mod sharpness;
+pub mod sheets;
 pub mod smooth;
+pub mod sphere_fit;
 pub mod upsample;
 pub mod variation;

@@ -11,6 +11,8 @@ use crate::core::progress::Progress;
 use crate::core::spatial::KdTree;
 use crate::features::edges::{Barrier, EdgeGraph};
 use crate::features::field::Field;
+use crate::features::sheets::{self, SheetScratch};
+use crate::features::sphere_fit;
 use crate::local::grid::{self, GridParams, RadialGrid};
 
 /// Default smoothing radius R, in δ.
@@ -35,6 +37,12 @@ const CLONE_MIN: f32 = 0.5;
 /// Farthest a clone may travel in its tangent plane, in δ.
 const CLONE_TRAVEL: f32 = 4.0;
 
+/// Sheets meeting at more than 30° (this cosine) make a crease.
+const CREASE_COS: f32 = 0.866;
+
+/// A point this close to a second sheet (in δ) is near enough to the edge to place a point on it.
+const EDGE_BAND: f32 = 1.5;
+
 /// How neighbours across sharp edges are excluded from the weighted average.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
@@ -50,12 +58,20 @@ pub enum Method {
     GraphAnd,
     /// Barrier planes of the two nearest graph edges, each at its nearest vertex (§3.3.1.2).
     GraphNearest2,
+    /// No barriers: one surface per mode of the neighbours' normals, and the point moves onto
+    /// the nearest (`sheets`); edge points go where two of them meet. Reads no sharpness.
+    Sheets,
 }
 
 impl Method {
     /// True when the method needs an edge graph.
     pub fn needs_graph(self) -> bool {
         matches!(self, Method::GraphAnd | Method::GraphNearest2)
+    }
+
+    /// True when the method reads the sharpness field.
+    pub fn needs_sharpness(self) -> bool {
+        self != Method::Sheets
     }
 }
 
@@ -68,7 +84,7 @@ pub enum Fit {
     /// The weighted mean plane (a step along the mean normal, §3.3.2).
     Plane,
     /// An algebraic sphere fitted to points and normals (Guennebaud & Gross 2007); no
-    /// shrinkage on curved faces.
+    /// shrinkage on curved faces. With `sheets`: a quadric height field (a jet of degree 2).
     #[default]
     Sphere,
 }
@@ -474,59 +490,20 @@ pub fn weights(
         (Method::LocalPlanes, _) => local_plane_weights(f, i, radius, params.s_min, k),
         (Method::GraphAnd, Some(b)) => graph_weights(f, i, radius, b, false, k),
         (Method::GraphNearest2, Some(b)) => graph_weights(f, i, radius, b, true, k),
-        (_, None) => gaussian_weights(f, i, radius, k),
+        // Sheets fit no weighted average of this kind; graph methods without a graph fall back.
+        _ => gaussian_weights(f, i, radius, k),
     }
 }
 
-/// Moves the point onto the surface fitted to its weighted neighbours: the plane through their
-/// mean point along their mean normal, or the algebraic sphere fitted to their points and
-/// normals (falling back to the plane when the sphere is degenerate or farther than `radius`).
+/// Moves the point onto the surface fitted to its weighted neighbours ([`sphere_fit::project`]).
 fn displace(f: &Field, i: usize, k: &KernelScratch, fit: Fit, radius: f32) -> (Vec3, Vec3) {
     let (p, n) = k.origin(f, i);
-    // Moments about p keep the sphere fit well conditioned at any coordinate offset.
-    let (mut sw, mut sq, mut sn, mut sqn, mut sqq) =
-        (0.0f32, Vec3::ZERO, Vec3::ZERO, 0.0f32, 0.0f32);
-    for (&j, &w) in k.nbrs.iter().zip(&k.weights) {
-        let (q, nj) = (f.positions[j as usize] - p, f.normals[j as usize]);
-        sw += w;
-        sq += w * q;
-        sn += w * nj;
-        sqn += w * q.dot(nj);
-        sqq += w * q.length_squared();
-    }
-    if sw <= 0.0 {
-        return (p, n);
-    }
-    let (a, c) = (sq / sw, sn / sw);
-    let nb = sn.normalize_or(n);
-    let plane = (p + nb * a.dot(nb), nb);
-    if fit == Fit::Plane {
-        return plane;
-    }
-    let (b, d) = (sqn / sw, sqq / sw);
-    let spread = d - a.length_squared();
-    if spread <= f32::EPSILON * d.max(f32::MIN_POSITIVE) {
-        return plane;
-    }
-    // Scalar field s(x) = u0 + u·x + u4·|x|², its gradient fitted to the normals.
-    let u4 = 0.5 * (b - a.dot(c)) / spread;
-    let u = c - 2.0 * u4 * a;
-    let u0 = -u.dot(a) - u4 * d;
-    // Newton steps along the gradient from p (x = 0) onto the zero set.
-    let mut x = Vec3::ZERO;
-    for _ in 0..4 {
-        let g = u + 2.0 * u4 * x;
-        let g2 = g.length_squared();
-        if g2 <= f32::MIN_POSITIVE {
-            return plane;
-        }
-        x -= (u0 + u.dot(x) + u4 * x.length_squared()) / g2 * g;
-    }
-    let g = (u + 2.0 * u4 * x).normalize_or(nb);
-    if !x.is_finite() || x.length() > radius {
-        return plane;
-    }
-    (p + x, if g.dot(nb) < 0.0 { -g } else { g })
+    let items = k
+        .nbrs
+        .iter()
+        .zip(&k.weights)
+        .map(|(&j, &w)| (f.positions[j as usize], f.normals[j as usize], w));
+    sphere_fit::project(p, n, items, fit == Fit::Sphere, radius)
 }
 
 /// Result of smoothing: the input points moved, and the points placed on edges.
@@ -577,6 +554,9 @@ pub fn smooth_pass(
     progress: &Progress,
     step: &str,
 ) -> Vec<(Vec3, Vec3, bool)> {
+    if params.method == Method::Sheets {
+        return sheets_pass(f, params, progress, step);
+    }
     let surface = f.surface();
     progress.map_indexed(f.positions.len(), step, |i| {
         thread_local!(static K: std::cell::RefCell<KernelScratch> = std::cell::RefCell::new(KernelScratch::new()));
@@ -598,6 +578,60 @@ pub fn smooth_pass(
             out
         })
     })
+}
+
+/// One pass of [`Method::Sheets`]: each point moves onto the nearest sheet of its neighbourhood;
+/// `sided` when it had more than one.
+fn sheets_pass(
+    f: &Field,
+    params: &Params,
+    progress: &Progress,
+    step: &str,
+) -> Vec<(Vec3, Vec3, bool)> {
+    let radius = params.radius * f.delta;
+    let sphere = params.fit == Fit::Sphere;
+    progress.map_indexed(f.positions.len(), step, |i| {
+        thread_local!(static S: std::cell::RefCell<SheetScratch> = std::cell::RefCell::new(SheetScratch::default()));
+        S.with(|s| {
+            let mut s = s.borrow_mut();
+            let p = f.positions[i];
+            sheets::fit(&f.cloud, p, radius, sphere, &mut s);
+            match sheets::project(&s, p, CREASE_COS) {
+                Some((x, n, _)) => (x, n, s.sheets.len() > 1),
+                None => (p, f.normals[i], false),
+            }
+        })
+    })
+}
+
+/// Edge points of [`Method::Sheets`]: for each point within `EDGE_BAND` of a second sheet
+/// that meets its own at more than 30°, the nearest point of the two tangent planes' line,
+/// kept when it lies within 2δ of the point. Normal: the point's own sheet's.
+fn place_on_sheet_edges(f: &Field, params: &Params, progress: &Progress) -> Vec<(Vec3, Vec3, f32)> {
+    let radius = params.radius * f.delta;
+    let sphere = params.fit == Fit::Sphere;
+    let cos = CREASE_COS;
+    let out = progress.map_indexed(f.positions.len(), "place edges", |i| {
+        thread_local!(static S: std::cell::RefCell<SheetScratch> = std::cell::RefCell::new(SheetScratch::default()));
+        S.with(|s| {
+            let mut s = s.borrow_mut();
+            let p = f.positions[i];
+            sheets::fit(&f.cloud, p, radius, sphere, &mut s);
+            let a = sheets::nearest(&s.sheets, p)?;
+            let own = s.sheets[a];
+            let (mut best, mut best_d) = (None, EDGE_BAND * f.delta);
+            for (b, other) in s.sheets.iter().enumerate() {
+                let d = other.foot.distance(p);
+                if b != a && d < best_d && own.normal.dot(other.normal) < cos {
+                    best = Some(*other);
+                    best_d = d;
+                }
+            }
+            let x = sheets::crease_point(&own, &best?, p, cos)?;
+            (x.distance(p) <= 2.0 * f.delta).then_some((x, own.normal, 1.0))
+        })
+    });
+    out.into_iter().flatten().collect()
 }
 
 /// Smooths the field's cloud; radii in δ of the input. The first pass reads the field's
@@ -635,7 +669,12 @@ pub fn smooth(
     if params.place_edges && !progress.is_cancelled() {
         let tree = KdTree::new(&pos);
         let f = Field::new(&pos, &nrm, sharpness, &tree, delta);
-        for (p, n, s) in place_on_edges(&f, &sided, params.s_min, progress) {
+        let placed = if params.method == Method::Sheets {
+            place_on_sheet_edges(&f, params, progress)
+        } else {
+            place_on_edges(&f, &sided, params.s_min, progress)
+        };
+        for (p, n, s) in placed {
             res.edge_positions.push(p);
             res.edge_normals.push(n);
             res.edge_sharpness.push(s);
@@ -865,7 +904,7 @@ mod tests {
         let pts = noisy_grid_plane(60, 0.2, 5);
         let nrm = vec![Vec3::Z; pts.len()];
         let s = vec![0.0; pts.len()];
-        for method in [Method::Kernel, Method::LocalPlanes] {
+        for method in [Method::Kernel, Method::LocalPlanes, Method::Sheets] {
             let params = Params {
                 method,
                 place_edges: false,
@@ -880,7 +919,12 @@ mod tests {
             };
             let rms = |v: Vec<f32>| (v.iter().map(|z| z * z).sum::<f32>() / v.len() as f32).sqrt();
             let (before, after) = (rms(inner(&pts)), rms(inner(&out.positions)));
-            assert!(after < 0.15 * before, "{method:?}: rms {before} -> {after}");
+            // Sheets fit six-parameter quadrics, so more variance: measured 0.153 here.
+            let bound = if method == Method::Sheets { 0.2 } else { 0.15 };
+            assert!(
+                after < bound * before,
+                "{method:?}: rms {before} -> {after}"
+            );
         }
     }
 
@@ -918,6 +962,25 @@ mod tests {
             radial(&out.positions)
         };
         let (_, before) = radial(&cloud.positions);
+        let sheets = smooth_arrays(
+            &cloud.positions,
+            &nrm,
+            &s,
+            d,
+            &Params {
+                method: Method::Sheets,
+                place_edges: false,
+                ..Params::default()
+            },
+            None,
+            &Progress::hidden(),
+        );
+        let (sheets_bias, sheets_abs) = radial(&sheets.positions);
+        assert!(
+            sheets_abs < 0.5 * before && sheets_bias.abs() < 0.25 * before,
+            "sheets: radial error {before} -> {sheets_abs}, bias {sheets_bias}"
+        );
+        assert!(sheets.edge_positions.is_empty());
         let (plane_bias, _) = run(Fit::Plane);
         let (sphere_bias, sphere_abs) = run(Fit::Sphere);
         assert!(
@@ -1014,5 +1077,78 @@ mod tests {
             ours.edge_positions.len()
         );
         assert!(surf < 0.75, "clones' mean surface error {surf}δ");
+    }
+
+    #[test]
+    fn on_a_noisy_cube_sheets_keep_edges_and_place_points_on_them() {
+        let mesh = shapes::cube(0.5);
+        let mut c = sample_uniform(&mesh, 30_000, 7);
+        let tree = KdTree::new(&c.positions);
+        let d0 = delta(&c.positions, &tree);
+        let feats = synth::mesh_features(&mesh, synth::DIHEDRAL_DEGREES);
+        let gt = synth::ground_truth_segments(&c.positions, &feats, d0);
+        add_normal_noise(&mut c, 1.5 * d0, 8);
+        let d = delta(&c.positions, &KdTree::new(&c.positions));
+        // PCA normals, blurred near the edges, as a scan would have them.
+        let ctree = KdTree::new(&c.positions);
+        let truth = c.normals.clone().unwrap();
+        let nrm =
+            crate::core::normals::pca_toward(&c.positions, &ctree, 30, &truth, &Progress::hidden());
+        let run = |method| {
+            let p = Params {
+                method,
+                iterations: if method == Method::Sheets { 5 } else { 2 },
+                ..Default::default()
+            };
+            smooth_arrays(&c.positions, &nrm, &gt, d, &p, None, &Progress::hidden())
+        };
+        // Points whose clean sample lies within 2δ of an edge.
+        let near: Vec<usize> = (0..gt.len()).filter(|&i| gt[i] > 0.5).collect();
+        let err = |ps: &[Vec3]| cube_error(&near.iter().map(|&i| ps[i]).collect::<Vec<_>>()).0;
+        let kernel = run(Method::Kernel);
+        let ours = run(Method::Sheets);
+        let (m0, mk, ms) = (
+            err(&c.positions),
+            err(&kernel.positions),
+            err(&ours.positions),
+        );
+        let (all_k, all_s) = (
+            cube_error(&kernel.positions).0,
+            cube_error(&ours.positions).0,
+        );
+        let edge_d: Vec<f32> = ours
+            .edge_positions
+            .iter()
+            .map(|p| {
+                feats
+                    .iter()
+                    .map(|f| f.distance(*p))
+                    .fold(f32::INFINITY, f32::min)
+                    / d0
+            })
+            .collect();
+        let edge_mean = edge_d.iter().sum::<f32>() / edge_d.len().max(1) as f32;
+        eprintln!(
+            "near-edge error / δ0: noisy {}, kernel {}, sheets {}; all: kernel {}, sheets {}; \
+             {} edge points, mean distance to the edges {edge_mean}δ0",
+            m0 / d0,
+            mk / d0,
+            ms / d0,
+            all_k / d0,
+            all_s / d0,
+            edge_d.len()
+        );
+        // Measured: near edges 0.30δ0 against the kernel's 0.85δ0, all points 0.139δ0 against
+        // 0.260δ0, 1,767 edge points 0.55δ0 from the edges on average.
+        assert!(ms < 0.5 * mk, "near edges: kernel {mk}, sheets {ms}");
+        assert!(
+            all_s < 0.7 * all_k,
+            "all points: kernel {all_k}, sheets {all_s}"
+        );
+        assert!(
+            edge_d.len() > 1000 && edge_mean < 0.75,
+            "{} edge points, mean {edge_mean}δ",
+            edge_d.len()
+        );
     }
 }

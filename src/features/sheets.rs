@@ -1,0 +1,408 @@
+//! One-sided surfaces ("sheets") of a neighbourhood, found from the modes of its normals: near
+//! a sharp edge the neighbours' normals cluster around each face's normal, so a fit per mode
+//! sees one face only. A point is moved onto the nearest sheet, and where two sheets meet at
+//! an angle a point is placed on their intersection. Needs no sharpness field.
+
+use glam::Vec3;
+
+use crate::core::kernel::exp_neg;
+use crate::core::normals::sym_eigen;
+use crate::local::representation::Cloud;
+
+/// Most sheets per neighbourhood (three faces meet at a box corner).
+pub const MAX_SHEETS: usize = 3;
+
+/// Angular bandwidth of the normal modes, radians (15°): wide enough for PCA normals of a
+/// noisy face, narrow enough that the faces of a 30° edge are two modes.
+const BANDWIDTH: f32 = 0.26;
+
+/// Modes closer than this (cosine of 25°) are one sheet.
+const SAME_MODE_COS: f32 = 0.906;
+
+/// A candidate mode needs at least this share of the neighbourhood's spatial weight.
+const MIN_SHARE: f32 = 0.03;
+
+/// Candidate normals tried as mean-shift starts, at most.
+const CANDIDATES: usize = 48;
+
+/// Mean-shift steps per mode.
+const SHIFT_STEPS: usize = 4;
+
+/// One sheet: the projection of the query point onto a surface fitted to one normal mode.
+#[derive(Debug, Clone, Copy)]
+pub struct Sheet {
+    /// The query point projected onto the sheet.
+    pub foot: Vec3,
+    /// The sheet's unit normal at `foot`.
+    pub normal: Vec3,
+    /// The mode of the neighbours' normals it was fitted to.
+    pub mode: Vec3,
+    /// Share of the neighbourhood's spatial weight in this mode.
+    pub share: f32,
+}
+
+/// Per-thread buffers.
+#[derive(Default)]
+pub struct SheetScratch {
+    nbrs: Vec<u32>,
+    ws: Vec<f32>,
+    density: Vec<(f32, u32)>,
+    /// The sheets of the last query.
+    pub sheets: Vec<Sheet>,
+    /// `side[a][b]`: the side (±1) of sheet b's tangent plane that sheet a's own points lie on.
+    pub side: [[f32; MAX_SHEETS]; MAX_SHEETS],
+}
+
+/// Angular kernel of the modes: exp(−(1 − cos θ)/β²) ≈ exp(−θ²/(2β²)).
+#[inline]
+fn angular(cos: f32) -> f32 {
+    exp_neg(-(1.0 - cos) / (BANDWIDTH * BANDWIDTH))
+}
+
+/// Fits the sheets of the neighbourhood of `p` within `radius` (input units), strongest mode
+/// first, into `s.sheets`: quadric height fields with `quadric`, else planes. The spatial
+/// Gaussian has σ = radius/2, flatter than the kernel's radius/3: one face of an edge has only
+/// half the neighbours, and the fits' error there was mostly variance (docs/results.md).
+pub fn fit(c: &Cloud, p: Vec3, radius: f32, quadric: bool, s: &mut SheetScratch) {
+    s.sheets.clear();
+    c.tree.within_into(p, radius, &mut s.nbrs);
+    if s.nbrs.len() < 3 {
+        return;
+    }
+    let inv = 1.0 / (2.0 * (radius / 2.0).powi(2));
+    s.ws.clear();
+    s.ws.extend(
+        s.nbrs
+            .iter()
+            .map(|&j| exp_neg(-(c.positions[j as usize] - p).length_squared() * inv)),
+    );
+    let total: f32 = s.ws.iter().sum();
+    let stride = s.nbrs.len().div_ceil(CANDIDATES);
+    s.density.clear();
+    for a in (0..s.nbrs.len()).step_by(stride) {
+        let na = c.normals[s.nbrs[a] as usize];
+        let d: f32 = s
+            .nbrs
+            .iter()
+            .zip(&s.ws)
+            .map(|(&j, &w)| w * angular(na.dot(c.normals[j as usize])))
+            .sum();
+        s.density.push((d, a as u32));
+    }
+    s.density.sort_unstable_by(|x, y| y.0.total_cmp(&x.0));
+    let mut modes: [Vec3; MAX_SHEETS] = [Vec3::ZERO; MAX_SHEETS];
+    let mut found = 0;
+    for &(d, a) in &s.density {
+        if found == MAX_SHEETS || d < MIN_SHARE * total {
+            break;
+        }
+        let start = c.normals[s.nbrs[a as usize] as usize];
+        if modes[..found].iter().any(|m| m.dot(start) > SAME_MODE_COS) {
+            continue;
+        }
+        let mut m = start;
+        let mut share = 0.0;
+        for _ in 0..SHIFT_STEPS {
+            let (mut sum, mut sw) = (Vec3::ZERO, 0.0);
+            for (&j, &w) in s.nbrs.iter().zip(&s.ws) {
+                let nj = c.normals[j as usize];
+                let k = w * angular(m.dot(nj));
+                sum += k * nj;
+                sw += k;
+            }
+            m = sum.normalize_or(m);
+            share = sw / total;
+        }
+        if share < MIN_SHARE || modes[..found].iter().any(|o| o.dot(m) > SAME_MODE_COS) {
+            continue;
+        }
+        modes[found] = m;
+        found += 1;
+        let items = s.nbrs.iter().zip(&s.ws).map(|(&j, &w)| {
+            let (q, nj) = (c.positions[j as usize], c.normals[j as usize]);
+            (q, nj, w * angular(m.dot(nj)))
+        });
+        let (foot, normal) = if quadric {
+            jet(p, m, items, radius)
+        } else {
+            pca_plane(p, m, items)
+        };
+        s.sheets.push(Sheet {
+            foot,
+            normal,
+            mode: m,
+            share,
+        });
+    }
+    // Which side of each other sheet a sheet's own points lie on: its half of the edge.
+    for a in 0..s.sheets.len() {
+        let ma = s.sheets[a].mode;
+        for b in 0..s.sheets.len() {
+            let (fb, nb) = (s.sheets[b].foot, s.sheets[b].normal);
+            let sum: f32 = s
+                .nbrs
+                .iter()
+                .zip(&s.ws)
+                .map(|(&j, &w)| {
+                    let j = j as usize;
+                    w * angular(ma.dot(c.normals[j])) * nb.dot(c.positions[j] - fb)
+                })
+                .sum();
+            s.side[a][b] = if sum < 0.0 { -1.0 } else { 1.0 };
+        }
+    }
+}
+
+/// Where `p` goes: the nearest point of the piecewise surface the sheets make, each sheet
+/// kept on its own side of the others (the half-faces of a convex or a concave edge), with
+/// the creases between pairs of sheets; the nearest sheet's foot when no candidate is valid.
+/// Returns the point, its normal, and whether it is a crease point.
+pub fn project(s: &SheetScratch, p: Vec3, min_angle_cos: f32) -> Option<(Vec3, Vec3, bool)> {
+    let sh = &s.sheets;
+    let valid = |a: usize, x: Vec3| {
+        (0..sh.len()).all(|b| {
+            b == a
+                || sh[a].normal.dot(sh[b].normal) > min_angle_cos
+                || s.side[a][b] * sh[b].normal.dot(x - sh[b].foot) >= 0.0
+        })
+    };
+    let mut best: Option<(f32, Vec3, Vec3, bool)> = None;
+    let mut consider = |d: f32, x: Vec3, n: Vec3, crease: bool| {
+        if best.is_none_or(|b| d < b.0) {
+            best = Some((d, x, n, crease));
+        }
+    };
+    for a in 0..sh.len() {
+        if valid(a, sh[a].foot) {
+            consider(
+                sh[a].foot.distance_squared(p),
+                sh[a].foot,
+                sh[a].normal,
+                false,
+            );
+        }
+        for b in a + 1..sh.len() {
+            if let Some(x) = crease_point(&sh[a], &sh[b], p, min_angle_cos) {
+                let n = if sh[a].foot.distance_squared(p) < sh[b].foot.distance_squared(p) {
+                    sh[a].normal
+                } else {
+                    sh[b].normal
+                };
+                consider(x.distance_squared(p), x, n, true);
+            }
+        }
+    }
+    match best {
+        Some((_, x, n, crease)) => Some((x, n, crease)),
+        None => nearest(sh, p).map(|k| (sh[k].foot, sh[k].normal, false)),
+    }
+}
+
+/// Projects `p` onto a weighted quadric height field (jet of degree 2) over the points' PCA
+/// plane, oriented toward `m`: the positions alone decide it, so neighbours whose normals the
+/// edge blurred do not tilt it, and it follows curved faces that a plane would cut.
+// Matrix code reads best with indices.
+#[allow(clippy::needless_range_loop)]
+fn jet(
+    p: Vec3,
+    m: Vec3,
+    items: impl Iterator<Item = (Vec3, Vec3, f32)> + Clone,
+    radius: f32,
+) -> (Vec3, Vec3) {
+    let (foot, n) = pca_plane(p, m, items.clone());
+    let (t1, t2) = n.any_orthonormal_pair();
+    // Heights over the plane through the foot: h = c0 + c1 u + c2 v + c3 u² + c4 uv + c5 v².
+    let mut ata = [[0f64; 6]; 6];
+    let mut atb = [0f64; 6];
+    let mut sw = 0f64;
+    for (q, _, w) in items {
+        if w <= 1e-6 {
+            continue;
+        }
+        let d = q - foot;
+        let (u, v, h) = (d.dot(t1) as f64, d.dot(t2) as f64, d.dot(n) as f64);
+        let row = [1.0, u, v, u * u, u * v, v * v];
+        let w = w as f64;
+        sw += w;
+        for i in 0..6 {
+            atb[i] += w * row[i] * h;
+            for j in i..6 {
+                ata[i][j] += w * row[i] * row[j];
+            }
+        }
+    }
+    for i in 0..6 {
+        for j in 0..i {
+            ata[i][j] = ata[j][i];
+        }
+        // A little ridge keeps a strip of points (one face of a thin wall) solvable.
+        ata[i][i] += 1e-6 * sw;
+    }
+    let Some(c) = solve6(ata, atb) else {
+        return (foot, n);
+    };
+    // The foot is at u = v = 0 by construction.
+    let h = c[0] as f32;
+    let g = n - (c[1] as f32) * t1 - (c[2] as f32) * t2;
+    let x = foot + n * h;
+    if !x.is_finite() || h.abs() > radius {
+        return (foot, n);
+    }
+    (x, g.normalize_or(n))
+}
+
+/// Solves the 6×6 system by Gaussian elimination with partial pivoting; `None` when singular.
+#[allow(clippy::needless_range_loop)]
+fn solve6(mut a: [[f64; 6]; 6], mut b: [f64; 6]) -> Option<[f64; 6]> {
+    for col in 0..6 {
+        let piv = (col..6).max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs()))?;
+        if a[piv][col].abs() < 1e-12 {
+            return None;
+        }
+        a.swap(col, piv);
+        b.swap(col, piv);
+        for r in col + 1..6 {
+            let f = a[r][col] / a[col][col];
+            for k in col..6 {
+                a[r][k] -= f * a[col][k];
+            }
+            b[r] -= f * b[col];
+        }
+    }
+    let mut x = [0f64; 6];
+    for r in (0..6).rev() {
+        let s: f64 = (r + 1..6).map(|k| a[r][k] * x[k]).sum();
+        x[r] = (b[r] - s) / a[r][r];
+    }
+    Some(x)
+}
+
+/// Projects `p` onto the weighted least-squares plane of the points (its normal the smallest
+/// principal axis, turned toward `m`): the positions alone decide the plane, so neighbours
+/// whose normals are blurred by the edge do not tilt it.
+fn pca_plane(
+    p: Vec3,
+    m: Vec3,
+    items: impl Iterator<Item = (Vec3, Vec3, f32)> + Clone,
+) -> (Vec3, Vec3) {
+    let (mut sw, mut sq) = (0.0f32, Vec3::ZERO);
+    for (q, _, w) in items.clone() {
+        sw += w;
+        sq += w * (q - p);
+    }
+    if sw <= 0.0 {
+        return (p, m);
+    }
+    let a = sq / sw;
+    let mut cov = glam::Mat3::ZERO;
+    for (q, _, w) in items {
+        let d = q - p - a;
+        cov += glam::Mat3::from_cols(d * (w * d.x), d * (w * d.y), d * (w * d.z));
+    }
+    let (_, vecs) = sym_eigen(cov);
+    let mut n = vecs[0];
+    if n == Vec3::ZERO {
+        n = m;
+    } else if n.dot(m) < 0.0 {
+        n = -n;
+    }
+    let c = p + a;
+    (p - n * n.dot(p - c), n)
+}
+
+/// Index of the sheet nearest to `p`, if any.
+pub fn nearest(sheets: &[Sheet], p: Vec3) -> Option<usize> {
+    (0..sheets.len()).min_by(|&a, &b| {
+        sheets[a]
+            .foot
+            .distance_squared(p)
+            .total_cmp(&sheets[b].foot.distance_squared(p))
+    })
+}
+
+/// The point nearest to `p` on the line where the tangent planes of sheets `a` and `b` meet;
+/// `None` when they are within `min_angle_cos` of parallel.
+pub fn crease_point(a: &Sheet, b: &Sheet, p: Vec3, min_angle_cos: f32) -> Option<Vec3> {
+    let c = a.normal.dot(b.normal);
+    if c.abs() > min_angle_cos {
+        return None;
+    }
+    let (da, db) = (a.normal.dot(p - a.foot), b.normal.dot(p - b.foot));
+    let det = 1.0 - c * c;
+    let alpha = (da - c * db) / det;
+    let beta = (db - c * da) / det;
+    let x = p - alpha * a.normal - beta * b.normal;
+    x.is_finite().then_some(x)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::core::spatial::{delta, KdTree};
+
+    /// A 90° ridge: the planes z = 0 (x < 0) and x = 0 (z < 0) with outward normals, sampled
+    /// on a jittered grid, with `noise` along the normals.
+    fn ridge(noise: f32) -> (Vec<Vec3>, Vec<Vec3>) {
+        let (mut p, mut n) = (Vec::new(), Vec::new());
+        let h = |i: i32, j: i32| ((i * 7919 + j * 104_729) % 1000) as f32 / 1000.0 - 0.5;
+        for i in 0..40 {
+            for j in 0..40 {
+                let (u, v) = (-(i as f32) * 0.05 - 0.025, j as f32 * 0.05 - 1.0);
+                p.push(Vec3::new(u, v, noise * h(i, j)));
+                n.push(Vec3::Z);
+                p.push(Vec3::new(noise * h(j, i), v, u));
+                n.push(Vec3::X);
+            }
+        }
+        (p, n)
+    }
+
+    #[test]
+    fn a_ridge_has_two_sheets_and_points_go_to_their_own_face() {
+        let (pos, nrm) = ridge(0.02);
+        let tree = KdTree::new(&pos);
+        let d = delta(&pos, &tree);
+        let c = Cloud {
+            positions: &pos,
+            normals: &nrm,
+            tree: &tree,
+            delta: d,
+        };
+        let mut s = SheetScratch::default();
+        // 1.5 grid steps from the edge on the top face, lifted by 0.01.
+        let q = Vec3::new(-0.075, 0.0, 0.01);
+        fit(&c, q, 8.0 * d, false, &mut s);
+        assert_eq!(s.sheets.len(), 2, "{:?}", s.sheets);
+        let i = nearest(&s.sheets, q).unwrap();
+        let sh = s.sheets[i];
+        assert!(sh.normal.dot(Vec3::Z) > 0.999, "{sh:?}");
+        assert!(sh.foot.z.abs() < 0.005, "{sh:?}");
+        let other = s.sheets[1 - i];
+        let x = crease_point(&sh, &other, q, 0.866).unwrap();
+        assert!(
+            x.x.abs() < 0.005 && x.z.abs() < 0.005 && x.y.abs() < 1e-3,
+            "{x}"
+        );
+        // Far from the edge there is one sheet, the plane.
+        fit(&c, Vec3::new(-1.5, 0.0, 0.01), 8.0 * d, true, &mut s);
+        assert_eq!(s.sheets.len(), 1, "{:?}", s.sheets);
+        assert!(s.sheets[0].foot.z.abs() < 0.005);
+    }
+
+    #[test]
+    fn parallel_sheets_have_no_crease_point() {
+        let a = Sheet {
+            foot: Vec3::ZERO,
+            normal: Vec3::Z,
+            mode: Vec3::Z,
+            share: 0.5,
+        };
+        let b = Sheet {
+            foot: Vec3::X,
+            normal: Vec3::new(0.0, 0.1, 1.0).normalize(),
+            mode: Vec3::Z,
+            share: 0.5,
+        };
+        assert!(crease_point(&a, &b, Vec3::ZERO, 0.866).is_none());
+    }
+}
