@@ -5,12 +5,13 @@ use std::path::{Path, PathBuf};
 use glam::Vec3;
 
 use super::{CliError, InputArgs};
+use crate::core::cloud::PointCloud;
 use crate::core::mesh::MeshIndex;
 use crate::core::progress::Progress;
 use crate::core::sampling;
 use crate::core::spatial::{delta, KdTree};
 use crate::data::curves::CurveIndex;
-use crate::data::dataset::curves_beside;
+use crate::data::dataset::part_features;
 use crate::data::{eval, smooth_score, synth};
 use crate::io;
 
@@ -49,19 +50,18 @@ pub fn run(a: Args, progress: &Progress) -> Result<(), CliError> {
         path: a.reference.clone(),
         source,
     })?;
-    let report = if io::is_mesh_file(&a.points) {
+    let (report, points) = if io::is_mesh_file(&a.points) {
         let pm = io::read_mesh(&a.points)?;
         let n = idx.mesh().vertices.len();
         let samples = sampling::sample_uniform(&pm, n, a.seed ^ 0x5a).positions;
-        eval::evaluate_samples(&pm.vertices, &samples, &idx, a.seed)
+        let r = eval::evaluate_samples(&pm.vertices, &samples, &idx, a.seed);
+        (r, pm.vertices)
     } else {
-        let c = a.read.read(&a.points)?;
-        // The mesh is in world coordinates; so are georeferenced clouds' points here.
-        let world: Vec<_> = (0..c.len()).map(|i| c.world(i).as_vec3()).collect();
-        eval::evaluate(&world, &idx, a.seed)
+        let world = world_points(&a.read.read(&a.points)?);
+        (eval::evaluate(&world, &idx, a.seed), world)
     };
     let features = match &a.clean {
-        Some(clean) => Some(score_features(&a, clean, &idx)?),
+        Some(clean) => Some(score_features(&a, &points, clean, &idx)?),
         None => None,
     };
     progress.report("evaluating", 1.0);
@@ -108,33 +108,30 @@ pub fn run(a: Args, progress: &Progress) -> Result<(), CliError> {
     Ok(())
 }
 
-/// The split D2M and edge-point scores of the evaluated cloud against exact curves.
+/// The cloud's points in world coordinates, as the mesh has them (georeferenced clouds too).
+fn world_points(c: &PointCloud) -> Vec<Vec3> {
+    (0..c.len()).map(|i| c.world(i).as_vec3()).collect()
+}
+
+/// The split D2M and edge-point scores of the evaluated points `out` against exact curves.
 fn score_features(
     a: &Args,
+    out: &[Vec3],
     clean: &Path,
     idx: &MeshIndex,
 ) -> Result<smooth_score::SmoothScore, CliError> {
-    let segs = match a.curves.clone().or_else(|| curves_beside(&a.reference)) {
-        Some(path) => io::read_curves(&path)?
-            .into_iter()
-            .map(|[p, q]| (p, q))
-            .collect(),
-        None => synth::mesh_features(idx.mesh(), synth::DIHEDRAL_DEGREES)
-            .into_iter()
-            .filter_map(|f| match f {
-                synth::Feature::Segment(p, q) => Some((p, q)),
-                _ => None,
-            })
-            .collect(),
+    let curves = match &a.curves {
+        Some(path) => CurveIndex::new(
+            io::read_curves(path)?
+                .into_iter()
+                .map(|[p, q]| (p, q))
+                .collect(),
+        ),
+        None => CurveIndex::new(synth::segments(&part_features(idx.mesh(), &a.reference)?)),
     };
-    let curves = CurveIndex::new(segs);
-    let world = |c: &crate::core::cloud::PointCloud| -> Vec<Vec3> {
-        (0..c.len()).map(|i| c.world(i).as_vec3()).collect()
-    };
-    let clean_pts = world(&a.read.read(clean)?);
-    let out = world(&a.read.read(&a.points)?);
+    let clean_pts = world_points(&a.read.read(clean)?);
     let d = delta(&clean_pts, &KdTree::new(&clean_pts));
-    smooth_score::score(&clean_pts, &out, idx, &curves, d).ok_or_else(|| {
+    smooth_score::score(&clean_pts, out, idx, &curves, d).ok_or_else(|| {
         CliError::Usage(format!(
             "{} holds {} points, fewer than the {} clean samples in {}: pass the cloud the \
              evaluated points were made from",

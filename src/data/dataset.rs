@@ -302,18 +302,24 @@ fn plans(spec: &DatasetSpec) -> Vec<Plan<'_>> {
 /// and its file name.
 pub fn read_part(path: &Path) -> Result<(TriMesh, Vec<synth::Feature>, String), IoError> {
     let mesh: TriMesh = crate::io::read_mesh(path)?;
-    let features = match curves_beside(path) {
-        Some(curves) => crate::io::read_curves(&curves)?
-            .into_iter()
-            .map(|[p, q]| synth::Feature::Segment(p, q))
-            .collect(),
-        None => synth::mesh_features(&mesh, synth::DIHEDRAL_DEGREES),
-    };
+    let features = part_features(&mesh, path)?;
     let name = path.file_name().map_or_else(
         || path.display().to_string(),
         |n| n.to_string_lossy().into_owned(),
     );
     Ok((mesh, features, name))
+}
+
+/// The sharp features of the mesh read from `path`: the curves beside it, else its edges with
+/// dihedral angles over 30°.
+pub fn part_features(mesh: &TriMesh, path: &Path) -> Result<Vec<synth::Feature>, IoError> {
+    Ok(match curves_beside(path) {
+        Some(curves) => crate::io::read_curves(&curves)?
+            .into_iter()
+            .map(|[p, q]| synth::Feature::Segment(p, q))
+            .collect(),
+        None => synth::mesh_features(mesh, synth::DIHEDRAL_DEGREES),
+    })
 }
 
 /// `NAME.curves.ply` beside the mesh `NAME.EXT` (training/cadgen writes one per part): exact

@@ -595,19 +595,20 @@ pub fn mesh_features(mesh: &TriMesh, degrees: f32) -> Vec<Feature> {
         .collect()
 }
 
+/// The straight features as segments (other kinds are left out).
+pub fn segments(features: &[Feature]) -> Vec<(Vec3, Vec3)> {
+    features
+        .iter()
+        .filter_map(|f| match *f {
+            Feature::Segment(a, b) => Some((a, b)),
+            _ => None,
+        })
+        .collect()
+}
+
 /// Ground truth against many segment features, using a tree over segment midpoints.
 pub fn ground_truth_segments(points: &[Vec3], features: &[Feature], delta: f32) -> Vec<f32> {
-    let segs: Vec<(Vec3, Vec3)> = features
-        .iter()
-        .filter_map(|f| {
-            if let Feature::Segment(a, b) = f {
-                Some((*a, *b))
-            } else {
-                None
-            }
-        })
-        .collect();
-    let curves = CurveIndex::new(segs);
+    let curves = CurveIndex::new(segments(features));
     let reach = TAPER * delta;
     points
         .par_iter()

@@ -37,8 +37,6 @@ pub struct Sheet {
     pub normal: Vec3,
     /// The mode of the neighbours' normals it was fitted to.
     pub mode: Vec3,
-    /// Share of the neighbourhood's spatial weight in this mode.
-    pub share: f32,
 }
 
 /// Per-thread buffers.
@@ -131,7 +129,6 @@ pub fn fit(c: &Cloud, p: Vec3, radius: f32, quadric: bool, s: &mut SheetScratch)
             foot,
             normal,
             mode: m,
-            share,
         });
     }
     // Which side of each other sheet a sheet's own points lie on: its half of the edge.
@@ -156,8 +153,8 @@ pub fn fit(c: &Cloud, p: Vec3, radius: f32, quadric: bool, s: &mut SheetScratch)
 /// Where `p` goes: the nearest point of the piecewise surface the sheets make, each sheet
 /// kept on its own side of the others (the half-faces of a convex or a concave edge), with
 /// the creases between pairs of sheets; the nearest sheet's foot when no candidate is valid.
-/// Returns the point, its normal, and whether it is a crease point.
-pub fn project(s: &SheetScratch, p: Vec3, min_angle_cos: f32) -> Option<(Vec3, Vec3, bool)> {
+/// Returns the point and its normal.
+pub fn project(s: &SheetScratch, p: Vec3, min_angle_cos: f32) -> Option<(Vec3, Vec3)> {
     let sh = &s.sheets;
     let valid = |a: usize, x: Vec3| {
         (0..sh.len()).all(|b| {
@@ -166,20 +163,15 @@ pub fn project(s: &SheetScratch, p: Vec3, min_angle_cos: f32) -> Option<(Vec3, V
                 || s.side[a][b] * sh[b].normal.dot(x - sh[b].foot) >= 0.0
         })
     };
-    let mut best: Option<(f32, Vec3, Vec3, bool)> = None;
-    let mut consider = |d: f32, x: Vec3, n: Vec3, crease: bool| {
+    let mut best: Option<(f32, Vec3, Vec3)> = None;
+    let mut consider = |d: f32, x: Vec3, n: Vec3| {
         if best.is_none_or(|b| d < b.0) {
-            best = Some((d, x, n, crease));
+            best = Some((d, x, n));
         }
     };
     for a in 0..sh.len() {
         if valid(a, sh[a].foot) {
-            consider(
-                sh[a].foot.distance_squared(p),
-                sh[a].foot,
-                sh[a].normal,
-                false,
-            );
+            consider(sh[a].foot.distance_squared(p), sh[a].foot, sh[a].normal);
         }
         for b in a + 1..sh.len() {
             if let Some(x) = crease_point(&sh[a], &sh[b], p, min_angle_cos) {
@@ -188,13 +180,13 @@ pub fn project(s: &SheetScratch, p: Vec3, min_angle_cos: f32) -> Option<(Vec3, V
                 } else {
                     sh[b].normal
                 };
-                consider(x.distance_squared(p), x, n, true);
+                consider(x.distance_squared(p), x, n);
             }
         }
     }
     match best {
-        Some((_, x, n, crease)) => Some((x, n, crease)),
-        None => nearest(sh, p).map(|k| (sh[k].foot, sh[k].normal, false)),
+        Some((_, x, n)) => Some((x, n)),
+        None => nearest(sh, p).map(|k| (sh[k].foot, sh[k].normal)),
     }
 }
 
@@ -395,13 +387,11 @@ mod tests {
             foot: Vec3::ZERO,
             normal: Vec3::Z,
             mode: Vec3::Z,
-            share: 0.5,
         };
         let b = Sheet {
             foot: Vec3::X,
             normal: Vec3::new(0.0, 0.1, 1.0).normalize(),
             mode: Vec3::Z,
-            share: 0.5,
         };
         assert!(crease_point(&a, &b, Vec3::ZERO, 0.866).is_none());
     }

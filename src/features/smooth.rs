@@ -597,7 +597,7 @@ fn sheets_pass(
             let p = f.positions[i];
             sheets::fit(&f.cloud, p, radius, sphere, &mut s);
             match sheets::project(&s, p, CREASE_COS) {
-                Some((x, n, _)) => (x, n, s.sheets.len() > 1),
+                Some((x, n)) => (x, n, s.sheets.len() > 1),
                 None => (p, f.normals[i], false),
             }
         })
