@@ -81,14 +81,61 @@ fn guarded<T>(f: impl FnOnce() -> T) -> Result<T, String> {
     out.map_err(|_| "the LAZ decoder failed on damaged data; the file is corrupt".to_string())
 }
 
+fn read_at<R: std::io::Read + Seek>(r: &mut R, at: std::io::SeekFrom, buf: &mut [u8]) -> Option<()> {
+    r.seek(at).ok()?;
+    r.read_exact(buf).ok()
+}
+
+/// Refuses sizes the header announces that the file cannot hold, before the `las` crate or the
+/// LAZ decoder allocates them: a damaged size otherwise aborts the process, which no
+/// `catch_unwind` can turn into an error.
+fn check_announced_sizes<R: std::io::Read + Seek>(r: &mut R) -> Result<(), String> {
+    let out = check_evlr(r).and_then(|()| check_chunk_table(r));
+    let _ = r.seek(std::io::SeekFrom::Start(0));
+    out
+}
+
+/// Refuses a LAS 1.4 extended VLR whose 64-bit record length runs past the end of the file
+/// (the `las` crate allocates the announced length before reading it).
+fn check_evlr<R: std::io::Read + Seek>(r: &mut R) -> Result<(), String> {
+    use std::io::SeekFrom;
+    let len = r.seek(SeekFrom::End(0)).unwrap_or(0);
+    let (mut head, mut w8, mut w4) = ([0u8; 26], [0u8; 8], [0u8; 4]);
+    // Magic at 0, version at 24; LAS 1.4 puts the first EVLR's offset at 235 and the count at 243.
+    if read_at(r, SeekFrom::Start(0), &mut head).is_none()
+        || &head[..4] != b"LASF"
+        || (head[24], head[25]) < (1, 4)
+        || read_at(r, SeekFrom::Start(235), &mut w8).is_none()
+        || read_at(r, SeekFrom::Start(243), &mut w4).is_none()
+    {
+        return Ok(());
+    }
+    let (start, count) = (u64::from_le_bytes(w8), u32::from_le_bytes(w4));
+    if start == 0 || count == 0 {
+        return Ok(());
+    }
+    // An EVLR header is 60 bytes; its record length is the u64 at byte 20.
+    let record = start
+        .checked_add(20)
+        .and_then(|at| read_at(r, SeekFrom::Start(at), &mut w8))
+        .map(|()| u64::from_le_bytes(w8));
+    match record {
+        Some(n) if start.saturating_add(60).saturating_add(n) <= len => Ok(()),
+        Some(n) => Err(format!(
+            "the header's first extended VLR, at byte {start}, announces {n} bytes of data, more \
+             than the {len}-byte file holds; the file is truncated or damaged"
+        )),
+        None => Err(format!(
+            "the header puts its first extended VLR at byte {start}, past the end of the \
+             {len}-byte file; the file is truncated or damaged"
+        )),
+    }
+}
+
 /// Refuses a LAZ chunk table that announces more chunks than the file could hold, before the
-/// decoder allocates that many entries (a damaged count otherwise aborts the process).
+/// decoder allocates that many entries.
 fn check_chunk_table<R: std::io::Read + Seek>(r: &mut R) -> Result<(), String> {
     use std::io::SeekFrom;
-    fn read_at<R: std::io::Read + Seek>(r: &mut R, at: SeekFrom, buf: &mut [u8]) -> Option<()> {
-        r.seek(at).ok()?;
-        r.read_exact(buf).ok()
-    }
     let len = r.seek(SeekFrom::End(0)).unwrap_or(0);
     let mut magic = [0u8; 4];
     let mut w4 = [0u8; 4];
@@ -98,7 +145,6 @@ fn check_chunk_table<R: std::io::Read + Seek>(r: &mut R) -> Result<(), String> {
         && read_at(r, SeekFrom::Start(104), &mut fmt).is_some();
     // Bit 7 of the point format marks LAZ; anything else is left to the LAS reader.
     if !ok || &magic != b"LASF" || fmt[0] & 0x80 == 0 {
-        let _ = r.seek(SeekFrom::Start(0));
         return Ok(());
     }
     let table = (|| {
@@ -112,7 +158,6 @@ fn check_chunk_table<R: std::io::Read + Seek>(r: &mut R) -> Result<(), String> {
         read_at(r, SeekFrom::Start(u64::try_from(at).ok()? + 4), &mut w4)?;
         Some(u32::from_le_bytes(w4) as u64)
     })();
-    let _ = r.seek(SeekFrom::Start(0));
     match table {
         // Every chunk holds at least one raw first point of 20 bytes or more.
         Some(chunks) if chunks > len / 20 + 1 => Err(format!(
@@ -142,14 +187,14 @@ impl LasChunks {
     /// Opens the file at `path` and reads its header.
     pub fn open(path: &Path) -> Result<Self, String> {
         let mut f = std::fs::File::open(path).map_err(|e| e.to_string())?;
-        check_chunk_table(&mut f)?;
+        check_announced_sizes(&mut f)?;
         Self::new(guarded(|| Reader::with_options(BufReader::new(f), options()))?.map_err(las_err)?)
     }
 
     /// Reads from an in-memory file.
     pub fn from_bytes(bytes: Vec<u8>) -> Result<Self, String> {
         let mut c = Cursor::new(bytes);
-        check_chunk_table(&mut c)?;
+        check_announced_sizes(&mut c)?;
         let bytes = c.into_inner();
         Self::new(
             guarded(|| Reader::with_options(Cursor::new(bytes), options()))?.map_err(las_err)?,
@@ -745,6 +790,28 @@ mod tests {
         assert!(parse(b"LASF but not really").is_err());
         let laz = to_bytes(&utm_cloud(2000), true).unwrap();
         assert!(parse(&laz[..laz.len() / 2]).is_err());
+    }
+
+    #[test]
+    fn regression_an_evlr_announcing_exabytes_is_an_error_not_an_abort() {
+        for compressed in [false, true] {
+            let mut b = to_bytes(&utm_cloud(50), compressed).unwrap();
+            assert_eq!((b[24], b[25]), (1, 4), "the writer should write LAS 1.4");
+            // One EVLR header at the end whose record length is 8.85e18 bytes.
+            let start = b.len() as u64;
+            b[235..243].copy_from_slice(&start.to_le_bytes());
+            b[243..247].copy_from_slice(&1u32.to_le_bytes());
+            let mut evlr = vec![0u8; 60];
+            evlr[20..28].copy_from_slice(&8_850_000_000_000_000_000u64.to_le_bytes());
+            b.extend_from_slice(&evlr);
+            let err = parse(&b).unwrap_err();
+            assert!(err.contains("extended VLR"), "{err}");
+            // Past the end of the file altogether.
+            b.truncate(start as usize);
+            b[235..243].copy_from_slice(&(start + 1000).to_le_bytes());
+            let err = parse(&b).unwrap_err();
+            assert!(err.contains("past the end"), "{err}");
+        }
     }
 
     #[test]
