@@ -28,6 +28,9 @@ const CANDIDATES: usize = 48;
 /// Mean-shift steps per mode.
 const SHIFT_STEPS: usize = 4;
 
+/// A sheet's plane fitted from positions must face within 45° of its mode's normals.
+const AGREE_COS: f32 = 0.707;
+
 /// One sheet: the projection of the query point onto a surface fitted to one normal mode.
 #[derive(Debug, Clone, Copy)]
 pub struct Sheet {
@@ -293,10 +296,14 @@ fn pca_plane(
     }
     let (_, vecs) = sym_eigen(cov);
     let mut n = vecs[0];
-    if n == Vec3::ZERO {
-        n = m;
-    } else if n.dot(m) < 0.0 {
+    if n.dot(m) < 0.0 {
         n = -n;
+    }
+    // A plane the mode's own normals disagree with is a strip's: the points of one mode line
+    // up along an edge, and any plane through that line fits them. Keep the line, and turn
+    // the plane about it toward the mode.
+    if n.dot(m) < AGREE_COS {
+        n = (m - vecs[2] * m.dot(vecs[2])).normalize_or(m);
     }
     let c = p + a;
     (p - n * n.dot(p - c), n)
@@ -379,6 +386,47 @@ mod tests {
         fit(&c, Vec3::new(-1.5, 0.0, 0.01), 8.0 * d, true, &mut s);
         assert_eq!(s.sheets.len(), 1, "{:?}", s.sheets);
         assert!(s.sheets[0].foot.z.abs() < 0.005);
+    }
+
+    #[test]
+    fn regression_a_strip_of_one_modes_points_does_not_tilt_its_sheet_off_its_normals() {
+        // A plane z = 0 and, across it, one line of points (along y) whose normals are +x: the
+        // line's own PCA plane could be any plane through it, and z = 0 fits its jitter best.
+        let (mut pos, mut nrm) = (Vec::new(), Vec::new());
+        for i in 0..30 {
+            for j in 0..30 {
+                pos.push(Vec3::new(
+                    i as f32 * 0.05 - 0.75,
+                    j as f32 * 0.05 - 0.75,
+                    0.0,
+                ));
+                nrm.push(Vec3::Z);
+            }
+        }
+        for j in 0..60 {
+            let jitter = ((j * 7919) % 13) as f32 / 13.0 - 0.5;
+            pos.push(Vec3::new(
+                0.1 + 0.02 * jitter,
+                j as f32 * 0.025 - 0.75,
+                -0.05,
+            ));
+            nrm.push(Vec3::X);
+        }
+        let tree = KdTree::new(&pos);
+        let d = delta(&pos, &tree);
+        let c = Cloud {
+            positions: &pos,
+            normals: &nrm,
+            tree: &tree,
+            delta: d,
+        };
+        let mut s = SheetScratch::default();
+        for quadric in [false, true] {
+            fit(&c, Vec3::new(0.05, 0.0, 0.0), 8.0 * d, quadric, &mut s);
+            let strip = s.sheets.iter().find(|sh| sh.mode.dot(Vec3::X) > 0.9);
+            let strip = strip.unwrap_or_else(|| panic!("no sheet for the strip: {:?}", s.sheets));
+            assert!(strip.normal.dot(Vec3::X) > 0.9, "{strip:?}");
+        }
     }
 
     #[test]

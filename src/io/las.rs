@@ -81,7 +81,11 @@ fn guarded<T>(f: impl FnOnce() -> T) -> Result<T, String> {
     out.map_err(|_| "the LAZ decoder failed on damaged data; the file is corrupt".to_string())
 }
 
-fn read_at<R: std::io::Read + Seek>(r: &mut R, at: std::io::SeekFrom, buf: &mut [u8]) -> Option<()> {
+fn read_at<R: std::io::Read + Seek>(
+    r: &mut R,
+    at: std::io::SeekFrom,
+    buf: &mut [u8],
+) -> Option<()> {
     r.seek(at).ok()?;
     r.read_exact(buf).ok()
 }
