@@ -25,6 +25,9 @@ const MIN_SHARE: f32 = 0.03;
 /// Candidate normals tried as mean-shift starts, at most.
 const CANDIDATES: usize = 48;
 
+/// Neighbours the density of each candidate is estimated over, at most.
+const DENSITY_SAMPLES: usize = 64;
+
 /// Mean-shift steps per mode.
 const SHIFT_STEPS: usize = 4;
 
@@ -48,6 +51,8 @@ pub struct SheetScratch {
     nbrs: Vec<u32>,
     ws: Vec<f32>,
     density: Vec<(f32, u32)>,
+    /// Per sheet, each neighbour's spatial weight times its normal's agreement with the mode.
+    mode_ws: [Vec<f32>; MAX_SHEETS],
     /// The sheets of the last query.
     pub sheets: Vec<Sheet>,
     /// `side[a][b]`: the side (±1) of sheet b's tangent plane that sheet a's own points lie on.
@@ -79,6 +84,9 @@ pub fn fit(c: &Cloud, p: Vec3, radius: f32, quadric: bool, s: &mut SheetScratch)
     );
     let total: f32 = s.ws.iter().sum();
     let stride = s.nbrs.len().div_ceil(CANDIDATES);
+    // The density only ranks the starts, so a subsample of the neighbours estimates it; the
+    // shift and the fits see them all.
+    let sample = s.nbrs.len().div_ceil(DENSITY_SAMPLES);
     s.density.clear();
     for a in (0..s.nbrs.len()).step_by(stride) {
         let na = c.normals[s.nbrs[a] as usize];
@@ -86,9 +94,10 @@ pub fn fit(c: &Cloud, p: Vec3, radius: f32, quadric: bool, s: &mut SheetScratch)
             .nbrs
             .iter()
             .zip(&s.ws)
+            .step_by(sample)
             .map(|(&j, &w)| w * angular(na.dot(c.normals[j as usize])))
             .sum();
-        s.density.push((d, a as u32));
+        s.density.push((d * sample as f32, a as u32));
     }
     s.density.sort_unstable_by(|x, y| y.0.total_cmp(&x.0));
     let mut modes: [Vec3; MAX_SHEETS] = [Vec3::ZERO; MAX_SHEETS];
@@ -103,9 +112,17 @@ pub fn fit(c: &Cloud, p: Vec3, radius: f32, quadric: bool, s: &mut SheetScratch)
         }
         let mut m = start;
         let mut share = 0.0;
-        for _ in 0..SHIFT_STEPS {
+        // The first steps on the subsample; a start that drifts into a found mode stops there.
+        let mut merged = false;
+        for step in 0..SHIFT_STEPS {
+            let last = step + 1 == SHIFT_STEPS;
             let (mut sum, mut sw) = (Vec3::ZERO, 0.0);
-            for (&j, &w) in s.nbrs.iter().zip(&s.ws) {
+            for (&j, &w) in s
+                .nbrs
+                .iter()
+                .zip(&s.ws)
+                .step_by(if last { 1 } else { sample })
+            {
                 let nj = c.normals[j as usize];
                 let k = w * angular(m.dot(nj));
                 sum += k * nj;
@@ -113,15 +130,27 @@ pub fn fit(c: &Cloud, p: Vec3, radius: f32, quadric: bool, s: &mut SheetScratch)
             }
             m = sum.normalize_or(m);
             share = sw / total;
+            if modes[..found].iter().any(|o| o.dot(m) > SAME_MODE_COS) {
+                merged = true;
+                break;
+            }
         }
-        if share < MIN_SHARE || modes[..found].iter().any(|o| o.dot(m) > SAME_MODE_COS) {
+        if merged || share < MIN_SHARE {
             continue;
         }
+        let mw = &mut s.mode_ws[found];
+        mw.clear();
+        mw.extend(
+            s.nbrs
+                .iter()
+                .zip(&s.ws)
+                .map(|(&j, &w)| w * angular(m.dot(c.normals[j as usize]))),
+        );
         modes[found] = m;
         found += 1;
-        let items = s.nbrs.iter().zip(&s.ws).map(|(&j, &w)| {
+        let items = s.nbrs.iter().zip(mw.iter()).map(|(&j, &w)| {
             let (q, nj) = (c.positions[j as usize], c.normals[j as usize]);
-            (q, nj, w * angular(m.dot(nj)))
+            (q, nj, w)
         });
         let (foot, normal) = if quadric {
             jet(p, m, items, radius)
@@ -136,17 +165,14 @@ pub fn fit(c: &Cloud, p: Vec3, radius: f32, quadric: bool, s: &mut SheetScratch)
     }
     // Which side of each other sheet a sheet's own points lie on: its half of the edge.
     for a in 0..s.sheets.len() {
-        let ma = s.sheets[a].mode;
-        for b in 0..s.sheets.len() {
+        s.side[a] = [1.0; MAX_SHEETS];
+        for b in (0..s.sheets.len()).filter(|&b| b != a) {
             let (fb, nb) = (s.sheets[b].foot, s.sheets[b].normal);
             let sum: f32 = s
                 .nbrs
                 .iter()
-                .zip(&s.ws)
-                .map(|(&j, &w)| {
-                    let j = j as usize;
-                    w * angular(ma.dot(c.normals[j])) * nb.dot(c.positions[j] - fb)
-                })
+                .zip(&s.mode_ws[a])
+                .map(|(&j, &w)| w * nb.dot(c.positions[j as usize] - fb))
                 .sum();
             s.side[a][b] = if sum < 0.0 { -1.0 } else { 1.0 };
         }

@@ -604,16 +604,26 @@ fn sheets_pass(
     })
 }
 
-/// Edge points of [`Method::Sheets`]: for each point within `EDGE_BAND` of a second sheet
-/// that meets its own at more than 30°, the nearest point of the two tangent planes' line,
-/// kept when it lies within 2δ of the point. Normal: the point's own sheet's.
-fn place_on_sheet_edges(f: &Field, params: &Params, progress: &Progress) -> Vec<(Vec3, Vec3, f32)> {
+/// Edge points of [`Method::Sheets`]: for each point that had two sheets in the last pass and
+/// lies within `EDGE_BAND` of a second sheet that meets its own at more than 30°, the nearest
+/// point of the two tangent planes' line, kept when it lies within 2δ of the point. Normal: the
+/// point's own sheet's.
+fn place_on_sheet_edges(
+    f: &Field,
+    sided: &[bool],
+    params: &Params,
+    progress: &Progress,
+) -> Vec<(Vec3, Vec3, f32)> {
     let radius = params.radius * f.delta;
     let sphere = params.fit == Fit::Sphere;
     let cos = CREASE_COS;
     let out = progress.map_indexed(f.positions.len(), "place edges", |i| {
         thread_local!(static S: std::cell::RefCell<SheetScratch> = std::cell::RefCell::new(SheetScratch::default()));
         S.with(|s| {
+            // Only a point that saw two sheets in the last pass is near an edge.
+            if !sided[i] {
+                return None;
+            }
             let mut s = s.borrow_mut();
             let p = f.positions[i];
             sheets::fit(&f.cloud, p, radius, sphere, &mut s);
@@ -670,7 +680,7 @@ pub fn smooth(
         let tree = KdTree::new(&pos);
         let f = Field::new(&pos, &nrm, sharpness, &tree, delta);
         let placed = if params.method == Method::Sheets {
-            place_on_sheet_edges(&f, params, progress)
+            place_on_sheet_edges(&f, &sided, params, progress)
         } else {
             place_on_edges(&f, &sided, params.s_min, progress)
         };
