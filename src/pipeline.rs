@@ -390,6 +390,10 @@ pub struct RanWith {
     pub stages: Vec<Stage>,
     /// Models used, in first-use order.
     pub models: Vec<ModelUse>,
+    /// Points smoothing left where they were because their neighbourhood is degenerate
+    /// (duplicates of one position, or a line).
+    #[serde(default)]
+    pub unmoved: u64,
 }
 
 /// The k-d tree and δ of the current positions.
@@ -789,6 +793,7 @@ impl Run {
                 .then(|| edges::extract(f, &EdgeParams::default(), progress));
             smooth::smooth(f, p, graph.as_ref(), progress)
         })?;
+        self.ran.unmoved += out.degenerate as u64;
         let cloud = &mut self.cloud;
         let n0 = cloud.len();
         let mut edge: Vec<u32> = match cloud.attribute("edge") {

@@ -1268,3 +1268,42 @@ fn sheets_smooth_without_a_field_and_eval_splits_d2m_by_distance_to_the_curves()
         "fewer than",
     );
 }
+
+#[test]
+fn points_with_degenerate_neighbourhoods_stay_put_and_are_counted() {
+    let f = Fixture::new();
+    // A noisy plane, 12 copies of one point and a line of 30 points, far apart.
+    let mut xyz = String::new();
+    for i in 0..40 {
+        for j in 0..40 {
+            let z = (((i * 7919 + j * 104_729) % 1000) as f32 / 1000.0 - 0.5) * 0.01;
+            xyz += &format!("{} {} {z}\n", i as f32 * 0.05, j as f32 * 0.05);
+        }
+    }
+    for _ in 0..12 {
+        xyz += "50 50 50\n";
+    }
+    for k in 0..30 {
+        xyz += &format!("{} -40 0\n", -40.0 + k as f32 * 0.05);
+    }
+    std::fs::write(f.p("in.xyz"), &xyz).unwrap();
+    let o = crease(&[
+        "smooth",
+        &f.p("in.xyz"),
+        "-o",
+        &f.p("out.ply"),
+        "--method",
+        "sheets",
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(err.contains("note: 42 points were left unmoved"), "{err}");
+    let read = |p: &str| crease::io::read_cloud(Path::new(p), &Default::default()).unwrap();
+    let (inp, out) = (read(&f.p("in.xyz")), read(&f.p("out.ply")));
+    assert_eq!(&out.positions[1600..1642], &inp.positions[1600..1642]);
+    assert!(
+        out.positions[..1600] != inp.positions[..1600],
+        "the plane was smoothed"
+    );
+    assert!(out.positions.iter().all(|p| p.is_finite()));
+}

@@ -61,13 +61,27 @@ impl StageIo {
     pub fn run(&self, stage: Stage, progress: &Progress) -> Result<Run, CliError> {
         stage.validate().map_err(flag_error)?;
         let cloud = self.read.read(&self.input)?;
-        Ok(pipeline::run(cloud, &[stage], progress)?)
+        let r = pipeline::run(cloud, &[stage], progress)?;
+        report_unmoved(&r);
+        Ok(r)
     }
 
     /// Runs `stage` on the input and writes the cloud (binary PLY unless `--ascii`).
     pub fn apply(&self, stage: Stage, progress: &Progress) -> Result<(), CliError> {
         let r = self.run(stage, progress)?;
         write_plain(&self.output, &r.cloud, self.ascii)
+    }
+}
+
+/// Says on stderr how many points smoothing had to leave where they were.
+pub fn report_unmoved(r: &Run) {
+    if r.ran.unmoved > 0 {
+        eprintln!(
+            "note: {} points were left unmoved: within the smoothing radius they have only \
+             duplicates of one position or points on one line; remove the duplicates or raise \
+             --radius",
+            r.ran.unmoved
+        );
     }
 }
 

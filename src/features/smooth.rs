@@ -3,6 +3,7 @@
 //! edge placement (clones of near-edge points climbing the sharpness field to its ridge).
 
 use glam::{Vec2, Vec3};
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::core::kernel::exp_neg;
@@ -519,6 +520,38 @@ pub struct Smoothed {
     pub edge_normals: Vec<Vec3>,
     /// Sharpness at each edge point.
     pub edge_sharpness: Vec<f32>,
+    /// Points left where they were: their neighbourhood within R is degenerate (all duplicates
+    /// of one position, or on one line), so no surface can be fitted to it.
+    pub degenerate: usize,
+}
+
+/// A neighbourhood whose second principal spread is under this share of its first is a line
+/// (or one point): it has no surface to project onto.
+const DEGENERATE_SPREAD: f32 = 1e-4;
+
+/// Which points have a degenerate neighbourhood within `radius` (input units).
+fn degenerate_neighbourhoods(f: &Field, radius: f32) -> Vec<bool> {
+    f.positions
+        .par_iter()
+        .map_init(Vec::new, |nbrs, &p| {
+            f.tree.within_into(p, radius, nbrs);
+            if nbrs.len() < 3 {
+                return true;
+            }
+            let c = nbrs
+                .iter()
+                .map(|&j| f.positions[j as usize] - p)
+                .sum::<Vec3>()
+                / nbrs.len() as f32;
+            let mut cov = glam::Mat3::ZERO;
+            for &j in nbrs.iter() {
+                let d = f.positions[j as usize] - p - c;
+                cov += glam::Mat3::from_cols(d * d.x, d * d.y, d * d.z);
+            }
+            let (vals, _) = crate::core::normals::sym_eigen(cov);
+            vals[2] <= 0.0 || vals[1] <= DEGENERATE_SPREAD * vals[2]
+        })
+        .collect()
 }
 
 /// One point's smoothed position, normal and whether its kernel was cut.
@@ -657,6 +690,7 @@ pub fn smooth(
     let mut pos = field.positions.to_vec();
     let mut nrm = field.normals.to_vec();
     let mut sided = vec![false; pos.len()];
+    let stuck = degenerate_neighbourhoods(field, params.radius * delta);
     for it in 0..params.iterations.max(1) {
         let moved;
         let tree = if it == 0 {
@@ -671,11 +705,16 @@ pub fn smooth(
         if progress.is_cancelled() {
             break;
         }
-        pos = out.iter().map(|o| o.0).collect();
-        nrm = out.iter().map(|o| o.1).collect();
-        sided = out.iter().map(|o| o.2).collect();
+        for (i, o) in out.iter().enumerate() {
+            if !stuck[i] {
+                (pos[i], nrm[i], sided[i]) = *o;
+            }
+        }
     }
-    let mut res = Smoothed::default();
+    let mut res = Smoothed {
+        degenerate: stuck.iter().filter(|&&d| d).count(),
+        ..Smoothed::default()
+    };
     if params.place_edges && !progress.is_cancelled() {
         let tree = KdTree::new(&pos);
         let f = Field::new(&pos, &nrm, sharpness, &tree, delta);
@@ -1087,6 +1126,33 @@ mod tests {
             ours.edge_positions.len()
         );
         assert!(surf < 0.75, "clones' mean surface error {surf}δ");
+    }
+
+    #[test]
+    fn duplicates_and_a_line_are_left_unmoved_and_counted_by_both_methods() {
+        let (mut pos, mut nrm) = (Vec::new(), Vec::new());
+        for i in 0..30 {
+            for j in 0..30 {
+                let z = ((i * 7919 + j * 104_729) % 1000) as f32 / 1000.0 - 0.5;
+                pos.push(Vec3::new(i as f32 * 0.05, j as f32 * 0.05, 0.01 * z));
+                nrm.push(Vec3::Z);
+            }
+        }
+        pos.extend(std::iter::repeat_n(Vec3::splat(20.0), 7));
+        pos.extend((0..25).map(|k| Vec3::new(-20.0 + k as f32 * 0.05, -20.0, 0.0)));
+        nrm.resize(pos.len(), Vec3::Z);
+        let s = vec![0.0; pos.len()];
+        let d = 0.05;
+        for method in [Method::Kernel, Method::Sheets] {
+            let params = Params {
+                method,
+                ..Params::default()
+            };
+            let out = smooth_arrays(&pos, &nrm, &s, d, &params, None, &Progress::hidden());
+            assert_eq!(out.degenerate, 32, "{method:?}");
+            assert_eq!(&out.positions[900..], &pos[900..], "{method:?}");
+            assert!(rms_plane(&out.positions[..900]) < 0.5 * rms_plane(&pos[..900]));
+        }
     }
 
     #[test]

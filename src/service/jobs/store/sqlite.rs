@@ -400,6 +400,7 @@ mod tests {
         let ran = RanWith {
             stages: vec![Stage::Normals { k: 30 }],
             models: vec![],
+            unmoved: 0,
         };
         assert!(s
             .finish(
