@@ -365,6 +365,18 @@ mod tests {
     use super::*;
     use crate::core::spatial::{delta, KdTree};
 
+    /// The test cloud over `pos` and `nrm`, and its δ.
+    fn cloud<'a>(pos: &'a [Vec3], nrm: &'a [Vec3], tree: &'a KdTree) -> (Cloud<'a>, f32) {
+        let d = delta(pos, tree);
+        let c = Cloud {
+            positions: pos,
+            normals: nrm,
+            tree,
+            delta: d,
+        };
+        (c, d)
+    }
+
     /// A 90° ridge: the planes z = 0 (x < 0) and x = 0 (z < 0) with outward normals, sampled
     /// on a jittered grid, with `noise` along the normals.
     fn ridge(noise: f32) -> (Vec<Vec3>, Vec<Vec3>) {
@@ -386,13 +398,7 @@ mod tests {
     fn a_ridge_has_two_sheets_and_points_go_to_their_own_face() {
         let (pos, nrm) = ridge(0.02);
         let tree = KdTree::new(&pos);
-        let d = delta(&pos, &tree);
-        let c = Cloud {
-            positions: &pos,
-            normals: &nrm,
-            tree: &tree,
-            delta: d,
-        };
+        let (c, d) = cloud(&pos, &nrm, &tree);
         let mut s = SheetScratch::default();
         // 1.5 grid steps from the edge on the top face, lifted by 0.01.
         let q = Vec3::new(-0.075, 0.0, 0.01);
@@ -439,13 +445,7 @@ mod tests {
             nrm.push(Vec3::X);
         }
         let tree = KdTree::new(&pos);
-        let d = delta(&pos, &tree);
-        let c = Cloud {
-            positions: &pos,
-            normals: &nrm,
-            tree: &tree,
-            delta: d,
-        };
+        let (c, d) = cloud(&pos, &nrm, &tree);
         let mut s = SheetScratch::default();
         for quadric in [false, true] {
             fit(&c, Vec3::new(0.05, 0.0, 0.0), 8.0 * d, quadric, &mut s);

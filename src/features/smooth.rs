@@ -8,6 +8,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::core::kernel::exp_neg;
 use crate::core::mls::{Scratch, Surface};
+use crate::core::normals;
 use crate::core::progress::Progress;
 use crate::core::spatial::KdTree;
 use crate::features::edges::{Barrier, EdgeGraph};
@@ -368,9 +369,9 @@ fn local_plane_weights(f: &Field, i: usize, radius: f32, s_min: f32, k: &mut Ker
     if count < 3 {
         return;
     }
-    let (c, cov, _) = crate::core::normals::covariance(sharp().map(|j| f.positions[j]));
+    let (c, cov, _) = normals::covariance(sharp().map(|j| f.positions[j]));
     let ne = sharp().map(|j| f.normals[j]).sum::<Vec3>();
-    let (_, vecs) = crate::core::normals::sym_eigen(cov);
+    let (_, vecs) = normals::sym_eigen(cov);
     let m = vecs[2].cross(ne).normalize_or_zero();
     if m == Vec3::ZERO {
         return;
@@ -538,17 +539,10 @@ fn degenerate_neighbourhoods(f: &Field, radius: f32) -> Vec<bool> {
             if nbrs.len() < 3 {
                 return true;
             }
-            let c = nbrs
-                .iter()
-                .map(|&j| f.positions[j as usize] - p)
-                .sum::<Vec3>()
-                / nbrs.len() as f32;
-            let mut cov = glam::Mat3::ZERO;
-            for &j in nbrs.iter() {
-                let d = f.positions[j as usize] - p - c;
-                cov += glam::Mat3::from_cols(d * d.x, d * d.y, d * d.z);
-            }
-            let (vals, _) = crate::core::normals::sym_eigen(cov);
+            // Offsets from p keep the sums precise far from the origin.
+            let (_, cov, _) =
+                normals::covariance(nbrs.iter().map(|&j| f.positions[j as usize] - p));
+            let (vals, _) = normals::sym_eigen(cov);
             vals[2] <= 0.0 || vals[1] <= DEGENERATE_SPREAD * vals[2]
         })
         .collect()
@@ -1168,8 +1162,7 @@ mod tests {
         // PCA normals, blurred near the edges, as a scan would have them.
         let ctree = KdTree::new(&c.positions);
         let truth = c.normals.clone().unwrap();
-        let nrm =
-            crate::core::normals::pca_toward(&c.positions, &ctree, 30, &truth, &Progress::hidden());
+        let nrm = normals::pca_toward(&c.positions, &ctree, 30, &truth, &Progress::hidden());
         let run = |method| {
             let p = Params {
                 method,
