@@ -22,6 +22,18 @@ const SAME_MODE_COS: f32 = 0.906;
 /// A candidate mode needs at least this share of the neighbourhood's spatial weight.
 const MIN_SHARE: f32 = 0.03;
 
+/// A candidate mode also needs the spatial weight of this many points at the query point: in
+/// the sparse neighbourhood of an outlier, 3% is a point or two, and a sheet through them
+/// would hold the outlier where it is.
+const MIN_MODE_WEIGHT: f32 = 4.0;
+
+/// Scales the variance in the jet's shrink factor. Shrinking toward the plane trades the
+/// jet's variance for a bias that later passes do not average away: on the val split, 4 gave
+/// all-point D2M ratios 0.555 / 0.626 (1.5δ / 3δ) against 0.646 / 0.692 unshrunk, but shrank
+/// a low-noise sphere by half its noise; 0.5 (0.605 / 0.670) is the largest tried that keeps
+/// that shrinkage under a quarter of the noise (docs/results.md).
+const JET_VARIANCE_INFLATION: f64 = 0.5;
+
 /// Candidate normals tried as mean-shift starts, at most.
 const CANDIDATES: usize = 48;
 
@@ -55,6 +67,7 @@ pub struct SheetScratch {
     mode_ws: [Vec<f32>; MAX_SHEETS],
     /// The sheets of the last query.
     pub sheets: Vec<Sheet>,
+
     /// `side[a][b]`: the side (±1) of sheet b's tangent plane that sheet a's own points lie on.
     pub side: [[f32; MAX_SHEETS]; MAX_SHEETS],
 }
@@ -77,11 +90,16 @@ pub fn fit(c: &Cloud, p: Vec3, radius: f32, quadric: bool, s: &mut SheetScratch)
     }
     let inv = 1.0 / (2.0 * (radius / 2.0).powi(2));
     s.ws.clear();
-    s.ws.extend(
-        s.nbrs
-            .iter()
-            .map(|&j| exp_neg(-(c.positions[j as usize] - p).length_squared() * inv)),
-    );
+    // The query point's own sample, where it is one, gets no say: an outlier would fit a
+    // sheet through itself.
+    s.ws.extend(s.nbrs.iter().map(|&j| {
+        let d2 = (c.positions[j as usize] - p).length_squared();
+        if d2 > 0.0 {
+            exp_neg(-d2 * inv)
+        } else {
+            0.0
+        }
+    }));
     let total: f32 = s.ws.iter().sum();
     let stride = s.nbrs.len().div_ceil(CANDIDATES);
     // The density only ranks the starts, so a subsample of the neighbours estimates it; the
@@ -103,7 +121,7 @@ pub fn fit(c: &Cloud, p: Vec3, radius: f32, quadric: bool, s: &mut SheetScratch)
     let mut modes: [Vec3; MAX_SHEETS] = [Vec3::ZERO; MAX_SHEETS];
     let mut found = 0;
     for &(d, a) in &s.density {
-        if found == MAX_SHEETS || d < MIN_SHARE * total {
+        if found == MAX_SHEETS || d < MIN_SHARE * total || d < MIN_MODE_WEIGHT {
             break;
         }
         let start = c.normals[s.nbrs[a as usize] as usize];
@@ -135,7 +153,7 @@ pub fn fit(c: &Cloud, p: Vec3, radius: f32, quadric: bool, s: &mut SheetScratch)
                 break;
             }
         }
-        if merged || share < MIN_SHARE {
+        if merged || share < MIN_SHARE || share * total < MIN_MODE_WEIGHT {
             continue;
         }
         let mw = &mut s.mode_ws[found];
@@ -221,7 +239,10 @@ pub fn project(s: &SheetScratch, p: Vec3, min_angle_cos: f32) -> Option<(Vec3, V
 
 /// Projects `p` onto a weighted quadric height field (jet of degree 2) over the points' PCA
 /// plane, oriented toward `m`: the positions alone decide it, so neighbours whose normals the
-/// edge blurred do not tilt it, and it follows curved faces that a plane would cut.
+/// edge blurred do not tilt it, and it follows curved faces that a plane would cut. The jet's
+/// step off the plane is shrunk by how little the data support it (`1 − k·var/step²`, a
+/// positive-part James–Stein factor): on a flat face, and most on a one-sided one, the
+/// quadric's extra terms would only add variance to the foot.
 // Matrix code reads best with indices.
 #[allow(clippy::needless_range_loop)]
 fn jet(
@@ -233,36 +254,67 @@ fn jet(
     let (foot, n) = pca_plane(p, m, items.clone());
     let (t1, t2) = n.any_orthonormal_pair();
     // Heights over the plane through the foot: h = c0 + c1 u + c2 v + c3 u² + c4 uv + c5 v².
+    // One pass gathers the moments with weights w (the fit) and w² (its variance).
     let mut ata = [[0f64; 6]; 6];
+    let mut bw2 = [[0f64; 6]; 6];
     let mut atb = [0f64; 6];
-    let mut sw = 0f64;
+    let (mut sw, mut swhh) = (0f64, 0f64);
     for (q, _, w) in items {
         if w <= 1e-6 {
             continue;
         }
         let d = q - foot;
         let (u, v, h) = (d.dot(t1) as f64, d.dot(t2) as f64, d.dot(n) as f64);
-        let row = [1.0, u, v, u * u, u * v, v * v];
+        let r = [1.0, u, v, u * u, u * v, v * v];
         let w = w as f64;
         sw += w;
+        swhh += w * h * h;
         for i in 0..6 {
-            atb[i] += w * row[i] * h;
+            atb[i] += w * r[i] * h;
             for j in i..6 {
-                ata[i][j] += w * row[i] * row[j];
+                let rr = r[i] * r[j];
+                ata[i][j] += w * rr;
+                bw2[i][j] += w * w * rr;
             }
         }
     }
     for i in 0..6 {
         for j in 0..i {
             ata[i][j] = ata[j][i];
+            bw2[i][j] = bw2[j][i];
         }
+    }
+    for i in 0..6 {
         // A little ridge keeps a strip of points (one face of a thin wall) solvable.
         ata[i][i] += 1e-6 * sw;
     }
-    let Some(c) = solve6(ata, atb) else {
+    let plane_m: [[f64; 3]; 3] = std::array::from_fn(|i| std::array::from_fn(|j| ata[i][j]));
+    let (Some(cq), Some(cp)) = (solve(ata, atb), solve(plane_m, [atb[0], atb[1], atb[2]])) else {
         return (foot, n);
     };
-    // The foot is at u = v = 0 by construction.
+    let mut unit = [0f64; 6];
+    unit[0] = 1.0;
+    let (Some(alpha), Some(beta)) = (solve(ata, unit), solve(plane_m, [1.0, 0.0, 0.0])) else {
+        return (foot, n);
+    };
+    // The foot's step c0(jet) − c0(plane) is Σ wᵢ (rᵢ·g) hᵢ with g = α − (β, 0, 0, 0); its
+    // variance is σ² gᵀ B g, B the w²-weighted moments and σ² the jet's residual variance.
+    let g: [f64; 6] = std::array::from_fn(|k| alpha[k] - if k < 3 { beta[k] } else { 0.0 });
+    let g2: f64 = (0..6)
+        .map(|i| g[i] * (0..6).map(|j| bw2[i][j] * g[j]).sum::<f64>())
+        .sum();
+    // The jet's weighted residual sum, from the normal equations.
+    let rss = (swhh - (0..6).map(|i| cq[i] * atb[i]).sum::<f64>()).max(0.0);
+    let w2 = bw2[0][0];
+    let n_eff = sw * sw / w2.max(f64::MIN_POSITIVE);
+    let var = rss / sw * n_eff / (n_eff - 6.0).max(1.0) * g2;
+    let step = cq[0] - cp[0];
+    let keep = if step * step > 0.0 {
+        (1.0 - JET_VARIANCE_INFLATION * var / (step * step)).max(0.0)
+    } else {
+        0.0
+    };
+    let c: [f64; 3] = std::array::from_fn(|k| cp[k] + keep * (cq[k] - cp[k]));
     let h = c[0] as f32;
     let g = n - (c[1] as f32) * t1 - (c[2] as f32) * t2;
     let x = foot + n * h;
@@ -272,27 +324,27 @@ fn jet(
     (x, g.normalize_or(n))
 }
 
-/// Solves the 6×6 system by Gaussian elimination with partial pivoting; `None` when singular.
+/// Solves the N×N system by Gaussian elimination with partial pivoting; `None` when singular.
 #[allow(clippy::needless_range_loop)]
-fn solve6(mut a: [[f64; 6]; 6], mut b: [f64; 6]) -> Option<[f64; 6]> {
-    for col in 0..6 {
-        let piv = (col..6).max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs()))?;
+fn solve<const N: usize>(mut a: [[f64; N]; N], mut b: [f64; N]) -> Option<[f64; N]> {
+    for col in 0..N {
+        let piv = (col..N).max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs()))?;
         if a[piv][col].abs() < 1e-12 {
             return None;
         }
         a.swap(col, piv);
         b.swap(col, piv);
-        for r in col + 1..6 {
+        for r in col + 1..N {
             let f = a[r][col] / a[col][col];
-            for k in col..6 {
+            for k in col..N {
                 a[r][k] -= f * a[col][k];
             }
             b[r] -= f * b[col];
         }
     }
-    let mut x = [0f64; 6];
-    for r in (0..6).rev() {
-        let s: f64 = (r + 1..6).map(|k| a[r][k] * x[k]).sum();
+    let mut x = [0f64; N];
+    for r in (0..N).rev() {
+        let s: f64 = (r + 1..N).map(|k| a[r][k] * x[k]).sum();
         x[r] = (b[r] - s) / a[r][r];
     }
     Some(x)
@@ -452,6 +504,76 @@ mod tests {
             let strip = s.sheets.iter().find(|sh| sh.mode.dot(Vec3::X) > 0.9);
             let strip = strip.unwrap_or_else(|| panic!("no sheet for the strip: {:?}", s.sheets));
             assert!(strip.normal.dot(Vec3::X) > 0.9, "{strip:?}");
+        }
+    }
+
+    /// A jittered grid over [-1, 1]² with spacing 0.05, lifted by `height`, plus `noise` in z.
+    fn patch(height: impl Fn(f32, f32) -> f32, noise: f32) -> (Vec<Vec3>, Vec<Vec3>) {
+        let (mut p, mut n) = (Vec::new(), Vec::new());
+        let h = |i: i32, j: i32| ((i * 7919 + j * 104_729) % 1000) as f32 / 1000.0 - 0.5;
+        for i in 0..41 {
+            for j in 0..41 {
+                let (x, y) = (i as f32 * 0.05 - 1.0, j as f32 * 0.05 - 1.0);
+                p.push(Vec3::new(x, y, height(x, y) + noise * h(i, j)));
+                n.push(Vec3::Z);
+            }
+        }
+        (p, n)
+    }
+
+    /// Mean |foot.z − height| of the jet over the inner points of the patch.
+    fn jet_error(height: impl Fn(f32, f32) -> f32 + Copy, noise: f32, quadric: bool) -> f32 {
+        let (pos, nrm) = patch(height, noise);
+        let tree = KdTree::new(&pos);
+        let (c, d) = cloud(&pos, &nrm, &tree);
+        let mut s = SheetScratch::default();
+        let inner: Vec<Vec3> = pos
+            .iter()
+            .copied()
+            .filter(|p| p.x.abs() < 0.5 && p.y.abs() < 0.5)
+            .collect();
+        let sum: f32 = inner
+            .iter()
+            .map(|&p| {
+                fit(&c, p, 8.0 * d, quadric, &mut s);
+                let f = s.sheets[nearest(&s.sheets, p).unwrap()].foot;
+                (f.z - height(f.x, f.y)).abs()
+            })
+            .sum();
+        sum / inner.len() as f32
+    }
+
+    #[test]
+    fn the_jet_keeps_a_curved_patch_and_adds_little_noise_on_a_flat_one() {
+        // Flat and noisy: the quadric's extra terms have no support, so they are shrunk away
+        // (here the jet's error is 1.33 times the plane's; unshrunk, 1.82 times).
+        let flat = |_: f32, _: f32| 0.0;
+        let (plane, jet) = (jet_error(flat, 0.06, false), jet_error(flat, 0.06, true));
+        assert!(jet < 1.5 * plane, "flat: plane {plane}, jet {jet}");
+        // A sphere cap of radius 2 (40 grid steps) with little noise: the plane cuts it, the
+        // jet follows it.
+        let cap = |x: f32, y: f32| 2.0 - (4.0 - x * x - y * y).sqrt();
+        let (plane, jet) = (jet_error(cap, 0.01, false), jet_error(cap, 0.01, true));
+        assert!(jet < 0.3 * plane, "cap: plane {plane}, jet {jet}");
+    }
+
+    #[test]
+    fn regression_an_outlier_with_a_few_like_minded_neighbours_is_not_held_off_the_surface() {
+        // Four points 0.3 (six grid steps) above a plane, their normals all +x and spread in
+        // y and z: the mode of their normals would make a sheet x = const through the query.
+        let (mut pos, mut nrm) = patch(|_, _| 0.0, 0.0);
+        for (dy, dz) in [(0.0, 0.0), (0.03, 0.01), (-0.02, 0.03), (0.01, -0.03)] {
+            pos.push(Vec3::new(0.0, dy, 0.3 + dz));
+            nrm.push(Vec3::X);
+        }
+        let tree = KdTree::new(&pos);
+        let (c, d) = cloud(&pos, &nrm, &tree);
+        let mut s = SheetScratch::default();
+        let q = Vec3::new(0.0, 0.0, 0.3);
+        for quadric in [false, true] {
+            fit(&c, q, 8.0 * d, quadric, &mut s);
+            let (x, _) = project(&s, q, 0.866).expect("a sheet");
+            assert!(x.z.abs() < 0.02, "{x} from {:?}", s.sheets);
         }
     }
 
