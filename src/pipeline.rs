@@ -110,17 +110,20 @@ pub enum Stage {
         radius: f32,
     },
     /// Feature-aware smoothing with radius `radius`·δ; appends points placed on sharp edges
-    /// (`edge` = 1) after the input points. Computes sharpness first when it is missing.
+    /// (`edge` = 1) after the input points. A barrier method computes sharpness first when it
+    /// is missing; `sheets` (the default) reads none.
     Smooth {
         /// Smoothing radius R in δ, (0, 50].
         #[serde(default = "defaults::smooth_radius")]
         radius: f32,
-        /// How neighbours across edges are excluded.
+        /// How the surface near edges is found (`sheets`) or neighbours across them are
+        /// excluded (the barrier methods).
         #[serde(default)]
         method: smooth::Method,
-        /// Smoothing passes (1 to 20).
-        #[serde(default = "defaults::iterations")]
-        iterations: usize,
+        /// Smoothing passes (1 to 20); when absent, the method's default (5 for `sheets`, 2
+        /// for the others). A run records the number it used.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        iterations: Option<usize>,
         /// Place clones of near-edge points on the edges.
         #[serde(default = "defaults::yes")]
         place_edges: bool,
@@ -214,10 +217,6 @@ pub mod defaults {
     pub fn smooth_radius() -> f32 {
         smooth::DEFAULT_RADIUS
     }
-    /// Smooth: passes.
-    pub fn iterations() -> usize {
-        smooth::DEFAULT_ITERATIONS
-    }
     /// Smooth: rings and spokes of the kernel grid.
     pub fn kernel_grid() -> usize {
         smooth::KERNEL_GRID
@@ -285,6 +284,18 @@ impl Stage {
         }
     }
 
+    /// The stage with the defaults that depend on other parameters filled in, as it runs.
+    pub fn resolved(&self) -> Stage {
+        let mut s = self.clone();
+        if let Stage::Smooth {
+            method, iterations, ..
+        } = &mut s
+        {
+            iterations.get_or_insert(method.default_iterations());
+        }
+        s
+    }
+
     /// The stage of `name` with every parameter at its default.
     pub fn default_of(name: &str) -> Option<Stage> {
         serde_json::from_value(serde_json::json!({ "stage": name })).ok()
@@ -310,8 +321,9 @@ impl Stage {
                 ..
             } => {
                 check(n, "radius", radius, pos(*radius, 50.0), "(0, 50] δ")?;
-                let it = (1..=20).contains(iterations);
-                check(n, "iterations", iterations, it, "1 to 20")?;
+                if let Some(i) = iterations {
+                    check(n, "iterations", i, (1..=20).contains(i), "1 to 20")?;
+                }
                 let g = (4..=64).contains(grid);
                 check(n, "grid", grid, g, "4 to 64 rings and spokes")?;
                 check(n, "s_min", s_min, (0.0..=1.0).contains(s_min), "0 to 1")
@@ -500,7 +512,7 @@ impl Run {
                     radius: *radius,
                     s_min: *s_min,
                     method: *method,
-                    iterations: *iterations,
+                    iterations: iterations.unwrap_or(method.default_iterations()),
                     place_edges: *place_edges,
                     fit: *fit,
                     grid: *grid,
@@ -562,7 +574,7 @@ impl Run {
         if progress.is_cancelled() {
             return Err(PipelineError::Cancelled);
         }
-        self.ran.stages.push(stage.clone());
+        self.ran.stages.push(stage.resolved());
         Ok(())
     }
 
@@ -872,6 +884,38 @@ mod tests {
             Err(PipelineError::BadParameter { param: "s_min", .. })
         ));
         assert_eq!(Stage::validate_all(&[]).unwrap_err().code(), "bad-pipeline");
+    }
+
+    #[test]
+    fn smoothing_without_passes_given_runs_and_records_its_methods_default() {
+        let c = sample_uniform(&shapes::icosphere(1.0, 3), 1_500, 2);
+        let passes = |spec: serde_json::Value| {
+            let stage: Stage = serde_json::from_value(spec).unwrap();
+            let cloud = PointCloud::from_positions(c.positions.clone());
+            let r = run(cloud, &[stage], &Progress::hidden()).unwrap();
+            match r.ran.stages.last() {
+                Some(Stage::Smooth {
+                    method, iterations, ..
+                }) => (*method, *iterations),
+                other => panic!("{other:?}"),
+            }
+        };
+        let sheets = passes(serde_json::json!({"stage": "smooth"}));
+        assert_eq!(sheets, (smooth::Method::Sheets, Some(5)));
+        let kernel = passes(serde_json::json!({"stage": "smooth", "method": "local-planes"}));
+        assert_eq!(kernel, (smooth::Method::LocalPlanes, Some(2)));
+        let given = passes(serde_json::json!({"stage": "smooth", "iterations": 1}));
+        assert_eq!(given.1, Some(1));
+        let zero: Stage =
+            serde_json::from_value(serde_json::json!({"stage": "smooth", "iterations": 0}))
+                .unwrap();
+        assert!(matches!(
+            zero.validate(),
+            Err(PipelineError::BadParameter {
+                param: "iterations",
+                ..
+            })
+        ));
     }
 
     #[test]

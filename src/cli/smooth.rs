@@ -7,7 +7,8 @@ use crate::features::smooth::{Fit, Method};
 use crate::pipeline::{defaults, Stage};
 
 /// Arguments of `crease smooth`. The output holds the input points in input order, then
-/// the points placed on edges (`edge` = 1). Uses the input's `sharpness` if present.
+/// the points placed on edges (`edge` = 1). The barrier methods use the input's `sharpness`
+/// if present.
 #[derive(Debug, clap::Args)]
 pub struct Args {
     #[command(flatten)]
@@ -15,15 +16,16 @@ pub struct Args {
     /// Smoothing radius R in δ.
     #[arg(long, default_value_t = defaults::smooth_radius())]
     radius: f32,
-    /// Sharpness model, used when the input has no `sharpness`.
+    /// Sharpness model of the barrier methods, used when the input has no `sharpness`.
     #[arg(long, default_value_t = defaults::model())]
     model: String,
-    /// How neighbours across edges are excluded.
+    /// How the surface near edges is found: `sheets` fits one surface per side and reads no
+    /// sharpness; the others are barrier methods that cut neighbours at the sharpness field.
     #[arg(long, value_enum, default_value_t = Method::default())]
     method: Method,
-    /// Smoothing passes.
-    #[arg(long, default_value_t = defaults::iterations())]
-    iterations: usize,
+    /// Smoothing passes [default: 5 with sheets, 2 with the others].
+    #[arg(long)]
+    iterations: Option<usize>,
     /// Surface fitted to each point's weighted neighbours.
     #[arg(long, value_enum, default_value_t = Fit::default())]
     fit: Fit,

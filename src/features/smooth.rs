@@ -24,8 +24,11 @@ pub const S_MIN: f32 = 0.3;
 /// Rise above the lowest sharpness seen so far on a spoke that makes a maximum a crossing;
 /// keeps noise along a ridge from cutting spokes that run along it.
 const RISE: f32 = 0.1;
-/// Default smoothing passes: the second pass runs on the first's output (docs/results.md).
+/// Default smoothing passes of the barrier methods: the second pass runs on the first's
+/// output (docs/results.md).
 pub const DEFAULT_ITERATIONS: usize = 2;
+/// Default smoothing passes of `sheets`.
+pub const SHEETS_ITERATIONS: usize = 5;
 /// Rings and spokes of the smoothing kernel's radial grid: spacing R/15 ≈ 0.5δ at R = 8δ.
 /// The proxy surface (r = 3δ) interpolates sharpness smoothly at that scale; 15×15 grids gave
 /// the same D2M as 30×30 within 2% (docs/results.md) at a third of the time.
@@ -51,8 +54,8 @@ const EDGE_BAND: f32 = 1.5;
 #[cfg_attr(feature = "service", derive(utoipa::ToSchema))]
 #[serde(rename_all = "kebab-case")]
 pub enum Method {
-    /// Anisotropic Gaussian on a radial grid, cut at sharpness ridges (§3.3.2).
-    #[default]
+    /// Anisotropic Gaussian on a radial grid, cut at sharpness ridges (§3.3.2, the thesis's
+    /// Algorithm 3).
     Kernel,
     /// One barrier plane fitted to the sharp neighbours (§3.3.1.1).
     LocalPlanes,
@@ -62,6 +65,8 @@ pub enum Method {
     GraphNearest2,
     /// No barriers: one surface per mode of the neighbours' normals, and the point moves onto
     /// the nearest (`sheets`); edge points go where two of them meet. Reads no sharpness.
+    /// The default: nearer the surface and faster than the kernel (docs/results.md, #14).
+    #[default]
     Sheets,
 }
 
@@ -74,6 +79,16 @@ impl Method {
     /// True when the method reads the sharpness field.
     pub fn needs_sharpness(self) -> bool {
         self != Method::Sheets
+    }
+
+    /// Smoothing passes when none are asked for: `sheets` moves each point onto a fitted
+    /// surface, so later passes only refine (5 measured best); the kernel's second pass
+    /// already runs on the first's output (docs/results.md).
+    pub fn default_iterations(self) -> usize {
+        match self {
+            Method::Sheets => SHEETS_ITERATIONS,
+            _ => DEFAULT_ITERATIONS,
+        }
     }
 }
 
@@ -115,8 +130,8 @@ impl Default for Params {
         Self {
             radius: DEFAULT_RADIUS,
             s_min: S_MIN,
-            iterations: DEFAULT_ITERATIONS,
-            method: Method::Kernel,
+            iterations: SHEETS_ITERATIONS,
+            method: Method::Sheets,
             place_edges: true,
             fit: Fit::Sphere,
             grid: KERNEL_GRID,
@@ -950,6 +965,7 @@ mod tests {
         for method in [Method::Kernel, Method::LocalPlanes, Method::Sheets] {
             let params = Params {
                 method,
+                iterations: method.default_iterations(),
                 place_edges: false,
                 ..Params::default()
             };
@@ -991,6 +1007,8 @@ mod tests {
                 fit,
                 radius: 10.0,
                 place_edges: false,
+                method: Method::Kernel,
+                iterations: DEFAULT_ITERATIONS,
                 ..Params::default()
             };
             let out = smooth_arrays(
@@ -1074,6 +1092,7 @@ mod tests {
             let p = Params {
                 method,
                 place_edges,
+                iterations: DEFAULT_ITERATIONS,
                 ..Default::default()
             };
             smooth_arrays(&c.positions, &nrm, &gt, d, &p, None, &Progress::hidden())
@@ -1140,6 +1159,7 @@ mod tests {
         for method in [Method::Kernel, Method::Sheets] {
             let params = Params {
                 method,
+                iterations: method.default_iterations(),
                 ..Params::default()
             };
             let out = smooth_arrays(&pos, &nrm, &s, d, &params, None, &Progress::hidden());
