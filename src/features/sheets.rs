@@ -316,12 +316,12 @@ fn jet(
     };
     let c: [f64; 3] = std::array::from_fn(|k| cp[k] + keep * (cq[k] - cp[k]));
     let h = c[0] as f32;
-    let g = n - (c[1] as f32) * t1 - (c[2] as f32) * t2;
+    let up = n - (c[1] as f32) * t1 - (c[2] as f32) * t2;
     let x = foot + n * h;
     if !x.is_finite() || h.abs() > radius {
         return (foot, n);
     }
-    (x, g.normalize_or(n))
+    (x, up.normalize_or(n))
 }
 
 /// Solves the N×N system by Gaussian elimination with partial pivoting; `None` when singular.
