@@ -9,8 +9,9 @@ use crate::core::kernel::exp_neg;
 use crate::core::normals::sym_eigen;
 use crate::local::representation::Cloud;
 
-/// Most sheets per neighbourhood (three faces meet at a box corner).
-pub const MAX_SHEETS: usize = 3;
+/// Most sheets per neighbourhood: three faces meet at a box corner, and one of them may come
+/// in two layers.
+pub const MAX_SHEETS: usize = 4;
 
 /// Angular bandwidth of the normal modes, radians (15°): wide enough for PCA normals of a
 /// noisy face, narrow enough that the faces of a 30° edge are two modes.
@@ -33,6 +34,13 @@ const MIN_MODE_WEIGHT: f32 = 4.0;
 /// a low-noise sphere by half its noise; 0.5 (0.605 / 0.670) is the largest tried that keeps
 /// that shrinkage under a quarter of the noise (docs/results.md).
 const JET_VARIANCE_INFLATION: f64 = 0.5;
+
+/// Two layers of one mode's points must lie this many within-layer deviations apart: one
+/// noisy face, even a uniform spread of heights, splits at under 3.5.
+const LAYER_GAP: f32 = 4.0;
+
+/// Bins of the height histogram a mode's layers are split on.
+const LAYER_BINS: usize = 32;
 
 /// Candidate normals tried as mean-shift starts, at most.
 const CANDIDATES: usize = 48;
@@ -63,8 +71,9 @@ pub struct SheetScratch {
     nbrs: Vec<u32>,
     ws: Vec<f32>,
     density: Vec<(f32, u32)>,
-    /// Per sheet, each neighbour's spatial weight times its normal's agreement with the mode.
-    mode_ws: [Vec<f32>; MAX_SHEETS],
+    /// Per sheet, each neighbour's spatial weight times its normal's agreement with the mode
+    /// (and zero off the sheet's layer).
+    sheet_ws: [Vec<f32>; MAX_SHEETS],
     /// The sheets of the last query.
     pub sheets: Vec<Sheet>,
 
@@ -120,8 +129,9 @@ pub fn fit(c: &Cloud, p: Vec3, radius: f32, quadric: bool, s: &mut SheetScratch)
     s.density.sort_unstable_by(|x, y| y.0.total_cmp(&x.0));
     let mut modes: [Vec3; MAX_SHEETS] = [Vec3::ZERO; MAX_SHEETS];
     let mut found = 0;
+    let min_weight = (MIN_SHARE * total).max(MIN_MODE_WEIGHT);
     for &(d, a) in &s.density {
-        if found == MAX_SHEETS || d < MIN_SHARE * total || d < MIN_MODE_WEIGHT {
+        if s.sheets.len() == MAX_SHEETS || d < min_weight {
             break;
         }
         let start = c.normals[s.nbrs[a as usize] as usize];
@@ -153,10 +163,14 @@ pub fn fit(c: &Cloud, p: Vec3, radius: f32, quadric: bool, s: &mut SheetScratch)
                 break;
             }
         }
-        if merged || share < MIN_SHARE || share * total < MIN_MODE_WEIGHT {
+        if merged || share * total < min_weight {
             continue;
         }
-        let mw = &mut s.mode_ws[found];
+        modes[found] = m;
+        found += 1;
+        let k = s.sheets.len();
+        let (head, tail) = s.sheet_ws.split_at_mut(k + 1);
+        let mw = &mut head[k];
         mw.clear();
         mw.extend(
             s.nbrs
@@ -164,22 +178,39 @@ pub fn fit(c: &Cloud, p: Vec3, radius: f32, quadric: bool, s: &mut SheetScratch)
                 .zip(&s.ws)
                 .map(|(&j, &w)| w * angular(m.dot(c.normals[j as usize]))),
         );
-        modes[found] = m;
-        found += 1;
-        let items = s.nbrs.iter().zip(mw.iter()).map(|(&j, &w)| {
-            let (q, nj) = (c.positions[j as usize], c.normals[j as usize]);
-            (q, nj, w)
-        });
-        let (foot, normal) = if quadric {
-            jet(p, m, items, radius)
-        } else {
-            pca_plane(p, m, items)
-        };
-        s.sheets.push(Sheet {
-            foot,
-            normal,
-            mode: m,
-        });
+        let mut layers = 1;
+        if let (Some(upper), Some(t)) = (
+            tail.first_mut(),
+            layer_split(c, p, m, &s.nbrs, mw, min_weight),
+        ) {
+            // Two parallel layers in one mode (both walls of a slot whose normals were
+            // oriented alike, or the two levels of a step): one sheet each.
+            upper.clear();
+            for (&j, w) in s.nbrs.iter().zip(mw.iter_mut()) {
+                let above = m.dot(c.positions[j as usize] - p) >= t;
+                upper.push(if above { *w } else { 0.0 });
+                if above {
+                    *w = 0.0;
+                }
+            }
+            layers = 2;
+        }
+        for l in k..k + layers {
+            let items = s.nbrs.iter().zip(&s.sheet_ws[l]).map(|(&j, &w)| {
+                let (q, nj) = (c.positions[j as usize], c.normals[j as usize]);
+                (q, nj, w)
+            });
+            let (foot, normal) = if quadric {
+                jet(p, m, items, radius)
+            } else {
+                pca_plane(p, m, items)
+            };
+            s.sheets.push(Sheet {
+                foot,
+                normal,
+                mode: m,
+            });
+        }
     }
     // Which side of each other sheet a sheet's own points lie on: its half of the edge.
     for a in 0..s.sheets.len() {
@@ -189,7 +220,7 @@ pub fn fit(c: &Cloud, p: Vec3, radius: f32, quadric: bool, s: &mut SheetScratch)
             let sum: f32 = s
                 .nbrs
                 .iter()
-                .zip(&s.mode_ws[a])
+                .zip(&s.sheet_ws[a])
                 .map(|(&j, &w)| w * nb.dot(c.positions[j as usize] - fb))
                 .sum();
             s.side[a][b] = if sum < 0.0 { -1.0 } else { 1.0 };
@@ -235,6 +266,73 @@ pub fn project(s: &SheetScratch, p: Vec3, min_angle_cos: f32) -> Option<(Vec3, V
         Some((_, x, n)) => Some((x, n)),
         None => nearest(sh, p).map(|k| (sh[k].foot, sh[k].normal)),
     }
+}
+
+/// The height along `m` (from `p`) that splits one mode's weighted points into two layers, when
+/// their heights fall into two clusters at least `LAYER_GAP` within-layer deviations apart,
+/// each of at least `min_weight`: Otsu's split of a weighted height histogram.
+fn layer_split(
+    c: &Cloud,
+    p: Vec3,
+    m: Vec3,
+    nbrs: &[u32],
+    ws: &[f32],
+    min_weight: f32,
+) -> Option<f32> {
+    let heights = || {
+        nbrs.iter()
+            .zip(ws)
+            .filter(|(_, &w)| w > 1e-3)
+            .map(|(&j, &w)| (m.dot(c.positions[j as usize] - p), w))
+    };
+    let (lo, hi) = heights().fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), (h, _)| {
+        (lo.min(h), hi.max(h))
+    });
+    if hi <= lo {
+        return None;
+    }
+    let scale = (LAYER_BINS as f32 - 1e-3) / (hi - lo);
+    let (mut bin_w, mut bin_h) = ([0f32; LAYER_BINS], [0f32; LAYER_BINS]);
+    for (h, w) in heights() {
+        let b = (((h - lo) * scale) as usize).min(LAYER_BINS - 1);
+        bin_w[b] += w;
+        bin_h[b] += w * h;
+    }
+    let (tw, th) = (bin_w.iter().sum::<f32>(), bin_h.iter().sum::<f32>());
+    let (mut best, mut cut) = (0.0, 0);
+    let (mut w0, mut h0) = (0.0, 0.0);
+    for b in 0..LAYER_BINS - 1 {
+        w0 += bin_w[b];
+        h0 += bin_h[b];
+        let w1 = tw - w0;
+        if w0 < min_weight || w1 < min_weight {
+            continue;
+        }
+        let d = (th - h0) / w1 - h0 / w0;
+        let score = w0 * w1 * d * d;
+        if score > best {
+            (best, cut) = (score, b + 1);
+        }
+    }
+    if cut == 0 {
+        return None;
+    }
+    let t = lo + cut as f32 / scale;
+    // Exact moments of each side: the separation against the pooled within-layer spread.
+    let mut acc = [[0f32; 3]; 2];
+    for (h, w) in heights() {
+        let a = &mut acc[usize::from(h >= t)];
+        a[0] += w;
+        a[1] += w * h;
+        a[2] += w * h * h;
+    }
+    let [lower, upper] = acc.map(|[w, sh, shh]| {
+        let mean = sh / w;
+        (w, mean, (shh / w - mean * mean).max(0.0))
+    });
+    let within = (lower.0 * lower.2 + upper.0 * upper.2) / (lower.0 + upper.0);
+    let gap = upper.1 - lower.1;
+    (gap * gap > LAYER_GAP * LAYER_GAP * within).then_some(t)
 }
 
 /// Projects `p` onto a weighted quadric height field (jet of degree 2) over the points' PCA
@@ -574,6 +672,51 @@ mod tests {
             fit(&c, q, 8.0 * d, quadric, &mut s);
             let (x, _) = project(&s, q, 0.866).expect("a sheet");
             assert!(x.z.abs() < 0.02, "{x} from {:?}", s.sheets);
+        }
+    }
+
+    #[test]
+    fn regression_flipped_normals_in_a_slot_do_not_pull_both_walls_to_its_middle() {
+        // The walls x = 0 and x = 0.3 of a slot, six grid steps apart, their normals oriented
+        // alike (+x; the far wall's should be −x): one mode, and one plane through both walls
+        // would sit in the slot's middle.
+        let h = |i: i32, j: i32| ((i * 7919 + j * 104_729) % 1000) as f32 / 1000.0 - 0.5;
+        let (mut pos, mut nrm) = (Vec::new(), Vec::new());
+        for i in 0..41 {
+            for j in 0..41 {
+                let (y, z) = (i as f32 * 0.05 - 1.0, j as f32 * 0.05 - 1.0);
+                for (k, x) in [0.0, 0.3].into_iter().enumerate() {
+                    pos.push(Vec3::new(x + 0.02 * h(i + 50 * k as i32, j), y, z));
+                    nrm.push(Vec3::X);
+                }
+            }
+        }
+        let tree = KdTree::new(&pos);
+        let (c, d) = cloud(&pos, &nrm, &tree);
+        let mut s = SheetScratch::default();
+        for quadric in [false, true] {
+            for q in [Vec3::new(0.01, 0.0, 0.0), Vec3::new(0.29, 0.1, -0.2)] {
+                fit(&c, q, 8.0 * d, quadric, &mut s);
+                let (x, _) = project(&s, q, 0.866).expect("a sheet");
+                let wall = if q.x < 0.15 { 0.0 } else { 0.3 };
+                assert!((x.x - wall).abs() < 0.01, "{x} from {q}: {:?}", s.sheets);
+            }
+        }
+    }
+
+    #[test]
+    fn one_noisy_or_curved_face_is_one_layer() {
+        // Uniform noise of ±0.6 grid steps: a flat spread of heights, the closest one face
+        // comes to two layers; and a sphere cap, whose heights grow away from the query.
+        let cap = |x: f32, y: f32| 2.0 - (4.0 - x * x - y * y).sqrt();
+        for (pos, nrm) in [patch(|_, _| 0.0, 0.06), patch(cap, 0.01)] {
+            let tree = KdTree::new(&pos);
+            let (c, d) = cloud(&pos, &nrm, &tree);
+            let mut s = SheetScratch::default();
+            for &p in pos.iter().filter(|p| p.x.abs() < 0.6 && p.y.abs() < 0.6) {
+                fit(&c, p, 8.0 * d, true, &mut s);
+                assert_eq!(s.sheets.len(), 1, "at {p}: {:?}", s.sheets);
+            }
         }
     }
 
