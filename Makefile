@@ -1,5 +1,6 @@
 # Crease: `make demo` runs the main job end to end; `make test` is the full check (CI runs it).
-# Both use the release profile, so the library and binary `make demo` built are reused by the tests.
+# Both use the release profile, so the library and binary `make demo` built are reused by the tests;
+# clippy runs in it too, so build scripts (two bundled C libraries) and proc macros compile once.
 CARGO ?= cargo
 BIN := target/release/crease
 DEMO := out/demo
@@ -39,9 +40,9 @@ demo: build $(VENV)/.tools
 
 test: deploy-check
 	$(CARGO) fmt --check
-	$(CARGO) clippy --all-targets -- -D warnings
-	$(CARGO) clippy --lib --no-default-features -- -D warnings
-	$(CARGO) clippy --no-default-features --features cli -- -D warnings
+	$(CARGO) clippy --release --all-targets -- -D warnings
+	$(CARGO) clippy --release --lib --no-default-features -- -D warnings
+	$(CARGO) clippy --release --no-default-features --features cli -- -D warnings
 	ORT_DYLIB_PATH="$$(ls $(CURDIR)/$(VENV)/lib/python3*/site-packages/onnxruntime/capi/libonnxruntime.so.1.* | head -1)" $(CARGO) test --release
 	# The store matrix: the service tests again, on PostgreSQL (a server the tests start).
 	CREASE_TEST_STORE=postgres ORT_DYLIB_PATH="$$(ls $(CURDIR)/$(VENV)/lib/python3*/site-packages/onnxruntime/capi/libonnxruntime.so.1.* | head -1)" $(CARGO) test --release --test service
