@@ -39,6 +39,10 @@ const JET_VARIANCE_INFLATION: f64 = 0.5;
 /// noisy face, even a uniform spread of heights, splits at under 3.5.
 const LAYER_GAP: f32 = 4.0;
 
+/// Each layer needs this share of its mode's weight: after a pass has pulled a face tight, a few
+/// stragglers off it would otherwise be a layer far apart from it, and be held there.
+const LAYER_MIN_SHARE: f32 = 0.1;
+
 /// Bins of the height histogram a mode's layers are split on.
 const LAYER_BINS: usize = 32;
 
@@ -270,7 +274,8 @@ pub fn project(s: &SheetScratch, p: Vec3, min_angle_cos: f32) -> Option<(Vec3, V
 
 /// The height along `m` (from `p`) that splits one mode's weighted points into two layers, when
 /// their heights fall into two clusters at least `LAYER_GAP` within-layer deviations apart,
-/// each of at least `min_weight`: Otsu's split of a weighted height histogram.
+/// each of at least `min_weight` and `LAYER_MIN_SHARE` of the mode: Otsu's split of a weighted
+/// height histogram.
 fn layer_split(
     c: &Cloud,
     p: Vec3,
@@ -299,6 +304,7 @@ fn layer_split(
         bin_h[b] += w * h;
     }
     let (tw, th) = (bin_w.iter().sum::<f32>(), bin_h.iter().sum::<f32>());
+    let min_weight = min_weight.max(LAYER_MIN_SHARE * tw);
     let (mut best, mut cut) = (0.0, 0);
     let (mut w0, mut h0) = (0.0, 0.0);
     for b in 0..LAYER_BINS - 1 {
@@ -701,6 +707,27 @@ mod tests {
                 let wall = if q.x < 0.15 { 0.0 } else { 0.3 };
                 assert!((x.x - wall).abs() < 0.01, "{x} from {q}: {:?}", s.sheets);
             }
+        }
+    }
+
+    #[test]
+    fn regression_a_few_stragglers_off_a_tight_face_are_not_a_layer() {
+        // After a pass has pulled a face tight, six points left 0.15 (three grid steps) above
+        // it are far apart from it in units of its spread, but only a few: not a layer.
+        let (mut pos, mut nrm) = patch(|_, _| 0.0, 0.002);
+        for k in 0..6 {
+            let (dx, dy) = ((k % 3) as f32 * 0.02 - 0.02, (k / 3) as f32 * 0.02 - 0.01);
+            pos.push(Vec3::new(dx, dy, 0.15));
+            nrm.push(Vec3::Z);
+        }
+        let tree = KdTree::new(&pos);
+        let (c, d) = cloud(&pos, &nrm, &tree);
+        let mut s = SheetScratch::default();
+        let q = Vec3::new(0.0, 0.0, 0.15);
+        for quadric in [false, true] {
+            fit(&c, q, 8.0 * d, quadric, &mut s);
+            let (x, _) = project(&s, q, 0.866).expect("a sheet");
+            assert!(x.z.abs() < 0.05, "{x} from {:?}", s.sheets);
         }
     }
 
