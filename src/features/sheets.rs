@@ -13,6 +13,9 @@ use crate::local::representation::Cloud;
 /// in two layers.
 pub const MAX_SHEETS: usize = 4;
 
+/// Most normal modes per neighbourhood (three faces at a box corner).
+const MAX_MODES: usize = 3;
+
 /// Angular bandwidth of the normal modes, radians (15°): wide enough for PCA normals of a
 /// noisy face, narrow enough that the faces of a 30° edge are two modes.
 const BANDWIDTH: f32 = 0.26;
@@ -43,11 +46,12 @@ const LAYER_GAP: f32 = 4.0;
 /// stragglers off it would otherwise be a layer far apart from it, and be held there.
 const LAYER_MIN_SHARE: f32 = 0.1;
 
-/// Bins of the height histogram a mode's layers are split on.
-const LAYER_BINS: usize = 32;
+/// Bins of the height histogram a mode's layers are split on, over ±radius (a third of δ at
+/// 8δ).
+const LAYER_BINS: usize = 48;
 
 /// Candidate normals tried as mean-shift starts, at most.
-const CANDIDATES: usize = 48;
+const CANDIDATES: usize = 32;
 
 /// Neighbours the density of each candidate is estimated over, at most.
 const DENSITY_SAMPLES: usize = 64;
@@ -131,11 +135,11 @@ pub fn fit(c: &Cloud, p: Vec3, radius: f32, quadric: bool, s: &mut SheetScratch)
         s.density.push((d * sample as f32, a as u32));
     }
     s.density.sort_unstable_by(|x, y| y.0.total_cmp(&x.0));
-    let mut modes: [Vec3; MAX_SHEETS] = [Vec3::ZERO; MAX_SHEETS];
+    let mut modes = [Vec3::ZERO; MAX_MODES];
     let mut found = 0;
     let min_weight = (MIN_SHARE * total).max(MIN_MODE_WEIGHT);
     for &(d, a) in &s.density {
-        if s.sheets.len() == MAX_SHEETS || d < min_weight {
+        if s.sheets.len() == MAX_SHEETS || found == MAX_MODES || d < min_weight {
             break;
         }
         let start = c.normals[s.nbrs[a as usize] as usize];
@@ -185,7 +189,7 @@ pub fn fit(c: &Cloud, p: Vec3, radius: f32, quadric: bool, s: &mut SheetScratch)
         let mut layers = 1;
         if let (Some(upper), Some(t)) = (
             tail.first_mut(),
-            layer_split(c, p, m, &s.nbrs, mw, min_weight),
+            layer_split(c, p, m, &s.nbrs, mw, min_weight, radius),
         ) {
             // Two parallel layers in one mode (both walls of a slot whose normals were
             // oriented alike, or the two levels of a step): one sheet each.
@@ -275,7 +279,8 @@ pub fn project(s: &SheetScratch, p: Vec3, min_angle_cos: f32) -> Option<(Vec3, V
 /// The height along `m` (from `p`) that splits one mode's weighted points into two layers, when
 /// their heights fall into two clusters at least `LAYER_GAP` within-layer deviations apart,
 /// each of at least `min_weight` and `LAYER_MIN_SHARE` of the mode: Otsu's split of a weighted
-/// height histogram.
+/// height histogram over ±`radius`. One pass: the bins keep each side's exact moments.
+#[allow(clippy::too_many_arguments)]
 fn layer_split(
     c: &Cloud,
     p: Vec3,
@@ -283,62 +288,54 @@ fn layer_split(
     nbrs: &[u32],
     ws: &[f32],
     min_weight: f32,
+    radius: f32,
 ) -> Option<f32> {
-    let heights = || {
-        nbrs.iter()
-            .zip(ws)
-            .filter(|(_, &w)| w > 1e-3)
-            .map(|(&j, &w)| (m.dot(c.positions[j as usize] - p), w))
-    };
-    let (lo, hi) = heights().fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), (h, _)| {
-        (lo.min(h), hi.max(h))
-    });
-    if hi <= lo {
-        return None;
+    let scale = LAYER_BINS as f32 / (2.0 * radius);
+    // Per bin: weight, weighted height, weighted squared height.
+    let mut bins = [[0f32; 3]; LAYER_BINS];
+    for (&j, &w) in nbrs.iter().zip(ws) {
+        if w > 1e-3 {
+            let h = m.dot(c.positions[j as usize] - p);
+            let b = (((h + radius) * scale).max(0.0) as usize).min(LAYER_BINS - 1);
+            bins[b][0] += w;
+            bins[b][1] += w * h;
+            bins[b][2] += w * h * h;
+        }
     }
-    let scale = (LAYER_BINS as f32 - 1e-3) / (hi - lo);
-    let (mut bin_w, mut bin_h) = ([0f32; LAYER_BINS], [0f32; LAYER_BINS]);
-    for (h, w) in heights() {
-        let b = (((h - lo) * scale) as usize).min(LAYER_BINS - 1);
-        bin_w[b] += w;
-        bin_h[b] += w * h;
-    }
-    let (tw, th) = (bin_w.iter().sum::<f32>(), bin_h.iter().sum::<f32>());
-    let min_weight = min_weight.max(LAYER_MIN_SHARE * tw);
+    let total = bins
+        .iter()
+        .fold([0f32; 3], |a, b| [a[0] + b[0], a[1] + b[1], a[2] + b[2]]);
+    let min_weight = min_weight.max(LAYER_MIN_SHARE * total[0]);
     let (mut best, mut cut) = (0.0, 0);
-    let (mut w0, mut h0) = (0.0, 0.0);
-    for b in 0..LAYER_BINS - 1 {
-        w0 += bin_w[b];
-        h0 += bin_h[b];
-        let w1 = tw - w0;
-        if w0 < min_weight || w1 < min_weight {
+    let mut low = [0f32; 3];
+    let mut split = ([0f32; 3], [0f32; 3]);
+    for (b, bin) in bins.iter().enumerate().take(LAYER_BINS - 1) {
+        for k in 0..3 {
+            low[k] += bin[k];
+        }
+        let high: [f32; 3] = std::array::from_fn(|k| total[k] - low[k]);
+        if low[0] < min_weight || high[0] < min_weight {
             continue;
         }
-        let d = (th - h0) / w1 - h0 / w0;
-        let score = w0 * w1 * d * d;
+        let d = high[1] / high[0] - low[1] / low[0];
+        let score = low[0] * high[0] * d * d;
         if score > best {
             (best, cut) = (score, b + 1);
+            split = (low, high);
         }
     }
     if cut == 0 {
         return None;
     }
-    let t = lo + cut as f32 / scale;
-    // Exact moments of each side: the separation against the pooled within-layer spread.
-    let mut acc = [[0f32; 3]; 2];
-    for (h, w) in heights() {
-        let a = &mut acc[usize::from(h >= t)];
-        a[0] += w;
-        a[1] += w * h;
-        a[2] += w * h * h;
-    }
-    let [lower, upper] = acc.map(|[w, sh, shh]| {
+    // The separation against the pooled within-layer spread.
+    let stats = |[w, sh, shh]: [f32; 3]| {
         let mean = sh / w;
         (w, mean, (shh / w - mean * mean).max(0.0))
-    });
+    };
+    let (lower, upper) = (stats(split.0), stats(split.1));
     let within = (lower.0 * lower.2 + upper.0 * upper.2) / (lower.0 + upper.0);
     let gap = upper.1 - lower.1;
-    (gap * gap > LAYER_GAP * LAYER_GAP * within).then_some(t)
+    (gap * gap > LAYER_GAP * LAYER_GAP * within).then_some(cut as f32 / scale - radius)
 }
 
 /// Projects `p` onto a weighted quadric height field (jet of degree 2) over the points' PCA
