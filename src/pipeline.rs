@@ -120,7 +120,7 @@ pub enum Stage {
         /// excluded (the barrier methods).
         #[serde(default)]
         method: smooth::Method,
-        /// Smoothing passes (1 to 20); when absent, the method's default (5 for `sheets`, 2
+        /// Smoothing passes (1 to 20); when absent, the method's default (3 for `sheets`, 2
         /// for the others). A run records the number it used.
         #[serde(default, skip_serializing_if = "Option::is_none")]
         iterations: Option<usize>,
@@ -901,7 +901,10 @@ mod tests {
             }
         };
         let sheets = passes(serde_json::json!({"stage": "smooth"}));
-        assert_eq!(sheets, (smooth::Method::Sheets, Some(5)));
+        assert_eq!(
+            sheets,
+            (smooth::Method::Sheets, Some(smooth::SHEETS_ITERATIONS))
+        );
         let kernel = passes(serde_json::json!({"stage": "smooth", "method": "local-planes"}));
         assert_eq!(kernel, (smooth::Method::LocalPlanes, Some(2)));
         let given = passes(serde_json::json!({"stage": "smooth", "iterations": 1}));

@@ -80,9 +80,69 @@ pub fn delta(positions: &[Vec3], tree: &KdTree) -> f32 {
     *m
 }
 
+/// The points' indices in Morton (Z-curve) order of their positions: points near in space come
+/// near in the order, so per-point work done in that order reads its neighbours from nearby
+/// memory. Positions must be finite.
+pub fn spatial_order(positions: &[Vec3]) -> Vec<u32> {
+    let (lo, hi) = positions
+        .iter()
+        .fold((Vec3::INFINITY, Vec3::NEG_INFINITY), |(lo, hi), p| {
+            (lo.min(*p), hi.max(*p))
+        });
+    let scale = ((1u32 << 21) - 1) as f32 / (hi - lo).max_element().max(f32::MIN_POSITIVE);
+    // Spreads 21 bits to every third bit of a u64.
+    let spread = |x: u32| {
+        let mut x = u64::from(x) & 0x1f_ffff;
+        x = (x | x << 32) & 0x1f_0000_0000_ffff;
+        x = (x | x << 16) & 0x1f_0000_ff00_00ff;
+        x = (x | x << 8) & 0x100f_00f0_0f00_f00f;
+        x = (x | x << 4) & 0x10c3_0c30_c30c_30c3;
+        (x | x << 2) & 0x1249_2492_4924_9249
+    };
+    let mut keyed: Vec<(u64, u32)> = positions
+        .par_iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let q = ((*p - lo) * scale).as_uvec3();
+            (spread(q.x) | spread(q.y) << 1 | spread(q.z) << 2, i as u32)
+        })
+        .collect();
+    keyed.par_sort_unstable();
+    keyed.into_iter().map(|(_, i)| i).collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_spatial_order_is_a_permutation_that_keeps_neighbours_close() {
+        // A 32×32 grid listed in a scrambled order.
+        let pts: Vec<Vec3> = (0..1024u32)
+            .map(|i| {
+                let k = (i * 389) % 1024;
+                Vec3::new((k % 32) as f32, (k / 32) as f32, 0.0)
+            })
+            .collect();
+        let order = spatial_order(&pts);
+        let mut seen = order.clone();
+        seen.sort_unstable();
+        assert_eq!(seen, (0..1024).collect::<Vec<u32>>());
+        let step = |o: &[u32]| {
+            o.windows(2)
+                .map(|w| pts[w[0] as usize].distance(pts[w[1] as usize]))
+                .sum::<f32>()
+                / (o.len() - 1) as f32
+        };
+        let given: Vec<u32> = (0..1024).collect();
+        // Measured: 1.6 grid steps between consecutive points against 18 in the given order.
+        assert!(
+            step(&order) < 2.0 && step(&given) > 10.0,
+            "{} {}",
+            step(&order),
+            step(&given)
+        );
+    }
 
     #[test]
     fn delta_of_a_regular_grid_is_its_spacing() {

@@ -4,6 +4,7 @@
 pub mod edges;
 pub mod field;
 pub mod infer;
+pub mod refit;
 pub mod segment;
 pub mod sharpness;
 pub mod sheets;

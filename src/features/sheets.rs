@@ -3,7 +3,7 @@
 //! sees one face only. A point is moved onto the nearest sheet, and where two sheets meet at
 //! an angle a point is placed on their intersection. Needs no sharpness field.
 
-use glam::Vec3;
+use glam::{Vec2, Vec3};
 
 use crate::core::kernel::exp_neg;
 use crate::core::normals::sym_eigen;
@@ -346,15 +346,75 @@ fn layer_split(
 /// quadric's extra terms would only add variance to the foot.
 // Matrix code reads best with indices.
 #[allow(clippy::needless_range_loop)]
-fn jet(
+pub(crate) fn jet(
     p: Vec3,
     m: Vec3,
     items: impl Iterator<Item = (Vec3, Vec3, f32)> + Clone,
     radius: f32,
 ) -> (Vec3, Vec3) {
     let (foot, n) = pca_plane(p, m, items.clone());
+    match fit_jet(foot, n, items, true) {
+        Some(j) => {
+            let (x, up) = j.at(Vec2::ZERO);
+            if !x.is_finite() || (x - foot).length() > radius {
+                return (foot, n);
+            }
+            (x, up)
+        }
+        None => (foot, n),
+    }
+}
+
+/// A quadric height field over a plane: h = c0 + c1 u + c2 v + c3 u² + c4 uv + c5 v².
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Jet {
+    origin: Vec3,
+    t1: Vec3,
+    t2: Vec3,
+    n: Vec3,
+    c: [f32; 6],
+}
+
+impl Jet {
+    /// The surface point over (u, v) and its unit normal.
+    fn at(&self, uv: Vec2) -> (Vec3, Vec3) {
+        let (u, v, c) = (uv.x, uv.y, &self.c);
+        let h = c[0] + c[1] * u + c[2] * v + c[3] * u * u + c[4] * u * v + c[5] * v * v;
+        let (hu, hv) = (
+            c[1] + 2.0 * c[3] * u + c[4] * v,
+            c[2] + c[4] * u + 2.0 * c[5] * v,
+        );
+        let x = self.origin + self.t1 * u + self.t2 * v + self.n * h;
+        (
+            x,
+            (self.n - hu * self.t1 - hv * self.t2).normalize_or(self.n),
+        )
+    }
+
+    /// Signed height of `q` above the surface, along the base plane's normal.
+    pub(crate) fn residual(&self, q: Vec3) -> f32 {
+        let d = q - self.origin;
+        let (x, _) = self.at(Vec2::new(d.dot(self.t1), d.dot(self.t2)));
+        self.n.dot(q - x)
+    }
+
+    /// The surface point under `q` (along the base plane's normal) and its normal.
+    pub(crate) fn under(&self, q: Vec3) -> (Vec3, Vec3) {
+        let d = q - self.origin;
+        self.at(Vec2::new(d.dot(self.t1), d.dot(self.t2)))
+    }
+}
+
+/// The jet of the weighted points over the plane through `foot` with normal `n`, its step off
+/// the plane shrunk as [`jet`] says; `None` when singular.
+#[allow(clippy::needless_range_loop)]
+pub(crate) fn fit_jet(
+    foot: Vec3,
+    n: Vec3,
+    items: impl Iterator<Item = (Vec3, Vec3, f32)>,
+    shrink: bool,
+) -> Option<Jet> {
     let (t1, t2) = n.any_orthonormal_pair();
-    // Heights over the plane through the foot: h = c0 + c1 u + c2 v + c3 u² + c4 uv + c5 v².
     // One pass gathers the moments with weights w (the fit) and w² (its variance).
     let mut ata = [[0f64; 6]; 6];
     let mut bw2 = [[0f64; 6]; 6];
@@ -372,10 +432,16 @@ fn jet(
         swhh += w * h * h;
         for i in 0..6 {
             atb[i] += w * r[i] * h;
-            for j in i..6 {
-                let rr = r[i] * r[j];
-                ata[i][j] += w * rr;
-                bw2[i][j] += w * w * rr;
+            if shrink {
+                for j in i..6 {
+                    let rr = r[i] * r[j];
+                    ata[i][j] += w * rr;
+                    bw2[i][j] += w * w * rr;
+                }
+            } else {
+                for j in i..6 {
+                    ata[i][j] += w * r[i] * r[j];
+                }
             }
         }
     }
@@ -390,14 +456,21 @@ fn jet(
         ata[i][i] += 1e-6 * sw;
     }
     let plane_m: [[f64; 3]; 3] = std::array::from_fn(|i| std::array::from_fn(|j| ata[i][j]));
-    let (Some(cq), Some(cp)) = (solve(ata, atb), solve(plane_m, [atb[0], atb[1], atb[2]])) else {
-        return (foot, n);
-    };
+    let cq = solve(ata, atb)?;
+    if !shrink {
+        return Some(Jet {
+            origin: foot,
+            t1,
+            t2,
+            n,
+            c: cq.map(|c| c as f32),
+        });
+    }
+    let cp = solve(plane_m, [atb[0], atb[1], atb[2]])?;
     let mut unit = [0f64; 6];
     unit[0] = 1.0;
-    let (Some(alpha), Some(beta)) = (solve(ata, unit), solve(plane_m, [1.0, 0.0, 0.0])) else {
-        return (foot, n);
-    };
+    let alpha = solve(ata, unit)?;
+    let beta = solve(plane_m, [1.0, 0.0, 0.0])?;
     // The foot's step c0(jet) − c0(plane) is Σ wᵢ (rᵢ·g) hᵢ with g = α − (β, 0, 0, 0); its
     // variance is σ² gᵀ B g, B the w²-weighted moments and σ² the jet's residual variance.
     let g: [f64; 6] = std::array::from_fn(|k| alpha[k] - if k < 3 { beta[k] } else { 0.0 });
@@ -415,14 +488,17 @@ fn jet(
     } else {
         0.0
     };
-    let c: [f64; 3] = std::array::from_fn(|k| cp[k] + keep * (cq[k] - cp[k]));
-    let h = c[0] as f32;
-    let up = n - (c[1] as f32) * t1 - (c[2] as f32) * t2;
-    let x = foot + n * h;
-    if !x.is_finite() || h.abs() > radius {
-        return (foot, n);
-    }
-    (x, up.normalize_or(n))
+    let c: [f32; 6] = std::array::from_fn(|k| {
+        let plane = if k < 3 { cp[k] } else { 0.0 };
+        (plane + keep * (cq[k] - plane)) as f32
+    });
+    Some(Jet {
+        origin: foot,
+        t1,
+        t2,
+        n,
+        c,
+    })
 }
 
 /// Solves the N×N system by Gaussian elimination with partial pivoting; `None` when singular.
@@ -454,7 +530,7 @@ fn solve<const N: usize>(mut a: [[f64; N]; N], mut b: [f64; N]) -> Option<[f64; 
 /// Projects `p` onto the weighted least-squares plane of the points (its normal the smallest
 /// principal axis, turned toward `m`): the positions alone decide the plane, so neighbours
 /// whose normals are blurred by the edge do not tilt it.
-fn pca_plane(
+pub(crate) fn pca_plane(
     p: Vec3,
     m: Vec3,
     items: impl Iterator<Item = (Vec3, Vec3, f32)> + Clone,

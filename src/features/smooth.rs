@@ -10,9 +10,10 @@ use crate::core::kernel::exp_neg;
 use crate::core::mls::{Scratch, Surface};
 use crate::core::normals;
 use crate::core::progress::Progress;
-use crate::core::spatial::KdTree;
+use crate::core::spatial::{self, KdTree};
 use crate::features::edges::{Barrier, EdgeGraph};
 use crate::features::field::Field;
+use crate::features::refit;
 use crate::features::sheets::{self, SheetScratch};
 use crate::features::sphere_fit;
 use crate::local::grid::{self, GridParams, RadialGrid};
@@ -27,8 +28,8 @@ const RISE: f32 = 0.1;
 /// Default smoothing passes of the barrier methods: the second pass runs on the first's
 /// output (docs/results.md).
 pub const DEFAULT_ITERATIONS: usize = 2;
-/// Default smoothing passes of `sheets`.
-pub const SHEETS_ITERATIONS: usize = 5;
+/// Default smoothing passes of `sheets` before its refits.
+pub const SHEETS_ITERATIONS: usize = 3;
 /// Rings and spokes of the smoothing kernel's radial grid: spacing R/15 ≈ 0.5δ at R = 8δ.
 /// The proxy surface (r = 3δ) interpolates sharpness smoothly at that scale; 15×15 grids gave
 /// the same D2M as 30×30 within 2% (docs/results.md) at a third of the time.
@@ -82,8 +83,8 @@ impl Method {
     }
 
     /// Smoothing passes when none are asked for: `sheets` moves each point onto a fitted
-    /// surface, so later passes only refine (5 measured best); the kernel's second pass
-    /// already runs on the first's output (docs/results.md).
+    /// surface, so later passes only refine (3, then its refits and one closing pass, measured
+    /// best); the kernel's second pass already runs on the first's output (docs/results.md).
     pub fn default_iterations(self) -> usize {
         match self {
             Method::Sheets => SHEETS_ITERATIONS,
@@ -588,7 +589,7 @@ fn moved(
     (p, n, k.cut)
 }
 
-/// One smoothing pass over every point; `None` when cancelled.
+/// One smoothing pass over every point.
 pub fn smooth_pass(
     f: &Field,
     params: &Params,
@@ -686,9 +687,41 @@ fn place_on_sheet_edges(
     out.into_iter().flatten().collect()
 }
 
-/// Smooths the field's cloud; radii in δ of the input. The first pass reads the field's
-/// tree; later passes and edge placement build one over the moved points.
+/// Smooths the field's cloud; radii in δ of the input. Works on the points in Morton order
+/// and returns them in input order; each pass builds a tree over the moved points.
 pub fn smooth(
+    field: &Field,
+    params: &Params,
+    graph: Option<&EdgeGraph>,
+    progress: &Progress,
+) -> Smoothed {
+    // Each point reads its neighbours; in Morton order they are near in memory as well, and on
+    // a cloud in random order (area samples) the passes ran a quarter faster (docs/results.md).
+    let order = spatial::spatial_order(field.positions);
+    let take = |v: &[Vec3]| -> Vec<Vec3> { order.iter().map(|&i| v[i as usize]).collect() };
+    let (pos, nrm) = (take(field.positions), take(field.normals));
+    let sharp: Vec<f32> = if field.sharpness.len() == pos.len() {
+        order.iter().map(|&i| field.sharpness[i as usize]).collect()
+    } else {
+        field.sharpness.to_vec()
+    };
+    let tree = KdTree::new(&pos);
+    let ordered = Field::new(&pos, &nrm, &sharp, &tree, field.delta);
+    let mut res = smooth_ordered(&ordered, params, graph, progress);
+    let put = |v: &mut Vec<Vec3>| {
+        let mut out = vec![Vec3::ZERO; v.len()];
+        for (k, &i) in order.iter().enumerate() {
+            out[i as usize] = v[k];
+        }
+        *v = out;
+    };
+    put(&mut res.positions);
+    put(&mut res.normals);
+    res
+}
+
+/// [`smooth`] with the points in the order given.
+fn smooth_ordered(
     field: &Field,
     params: &Params,
     graph: Option<&EdgeGraph>,
@@ -700,23 +733,52 @@ pub fn smooth(
     let mut nrm = field.normals.to_vec();
     let mut sided = vec![false; pos.len()];
     let stuck = degenerate_neighbourhoods(field, params.radius * delta);
-    for it in 0..params.iterations.max(1) {
-        let moved;
-        let tree = if it == 0 {
-            field.tree
+    let passes = params.iterations.max(1);
+    let refits = if params.method == Method::Sheets {
+        refit::ROUNDS
+    } else {
+        0
+    };
+    // Sheets: its passes, then wide refits of the near-edge points, then one more pass that
+    // puts refit points back on their side of the creases.
+    let total = passes + refits + usize::from(refits > 0);
+    for it in 0..total {
+        if (passes..passes + refits).contains(&it) {
+            let guide = refit::Guide {
+                input: field.positions,
+                positions: &pos,
+                normals: &nrm,
+                delta,
+            };
+            let step = format!("refit {}/{refits}", it - passes + 1);
+            let r = refit::SUPPORT * params.radius * delta;
+            let out = refit::refit(guide, &sided, r, progress, &step);
+            if progress.is_cancelled() {
+                break;
+            }
+            for (i, o) in out.into_iter().enumerate() {
+                if let (Some(o), false) = (o, stuck[i]) {
+                    (pos[i], nrm[i]) = o;
+                }
+            }
         } else {
-            moved = KdTree::new(&pos);
-            &moved
-        };
-        let f = Field::new(&pos, &nrm, sharpness, tree, delta);
-        let step = format!("smooth {}/{}", it + 1, params.iterations.max(1));
-        let out = smooth_pass(&f, params, barriers.as_ref(), progress, &step);
-        if progress.is_cancelled() {
-            break;
-        }
-        for (i, o) in out.iter().enumerate() {
-            if !stuck[i] {
-                (pos[i], nrm[i], sided[i]) = *o;
+            let moved;
+            let tree = if it == 0 {
+                field.tree
+            } else {
+                moved = KdTree::new(&pos);
+                &moved
+            };
+            let f = Field::new(&pos, &nrm, sharpness, tree, delta);
+            let step = format!("smooth {}/{total}", it + 1);
+            let out = smooth_pass(&f, params, barriers.as_ref(), progress, &step);
+            if progress.is_cancelled() {
+                break;
+            }
+            for (i, o) in out.iter().enumerate() {
+                if !stuck[i] {
+                    (pos[i], nrm[i], sided[i]) = *o;
+                }
             }
         }
     }
@@ -1142,6 +1204,34 @@ mod tests {
     }
 
     #[test]
+    fn the_result_does_not_depend_on_the_input_order() {
+        let mut c = sample_uniform(&shapes::cube(0.5), 4_000, 3);
+        let d = delta(&c.positions, &KdTree::new(&c.positions));
+        add_normal_noise(&mut c, 1.0 * d, 4);
+        let nrm = c.normals.clone().unwrap();
+        let p = Params::default();
+        let a = smooth_arrays(&c.positions, &nrm, &[], d, &p, None, &Progress::hidden());
+        // Reversed, then every other point first.
+        let perm: Vec<usize> = (0..c.positions.len())
+            .rev()
+            .filter(|i| i % 2 == 0)
+            .chain((0..c.positions.len()).rev().filter(|i| i % 2 == 1))
+            .collect();
+        let pos: Vec<Vec3> = perm.iter().map(|&i| c.positions[i]).collect();
+        let nrm2: Vec<Vec3> = perm.iter().map(|&i| nrm[i]).collect();
+        let b = smooth_arrays(&pos, &nrm2, &[], d, &p, None, &Progress::hidden());
+        for (k, &i) in perm.iter().enumerate() {
+            assert!(
+                a.positions[i].distance(b.positions[k]) < 1e-4 * d,
+                "point {i}: {} against {}",
+                a.positions[i],
+                b.positions[k]
+            );
+        }
+        assert_eq!(a.edge_positions.len(), b.edge_positions.len());
+    }
+
+    #[test]
     fn duplicates_and_a_line_are_left_unmoved_and_counted_by_both_methods() {
         let (mut pos, mut nrm) = (Vec::new(), Vec::new());
         for i in 0..30 {
@@ -1186,7 +1276,7 @@ mod tests {
         let run = |method| {
             let p = Params {
                 method,
-                iterations: if method == Method::Sheets { 5 } else { 2 },
+                iterations: method.default_iterations(),
                 ..Default::default()
             };
             smooth_arrays(&c.positions, &nrm, &gt, d, &p, None, &Progress::hidden())
@@ -1227,15 +1317,15 @@ mod tests {
             all_s / d0,
             edge_d.len()
         );
-        // Measured: near edges 0.30δ0 against the kernel's 0.85δ0, all points 0.139δ0 against
-        // 0.260δ0, 1,767 edge points 0.55δ0 from the edges on average.
-        assert!(ms < 0.5 * mk, "near edges: kernel {mk}, sheets {ms}");
+        // Measured: near edges 0.19δ0 against the kernel's 0.85δ0, all points 0.120δ0 against
+        // 0.260δ0, 1,802 edge points 0.34δ0 from the edges on average.
+        assert!(ms < 0.3 * mk, "near edges: kernel {mk}, sheets {ms}");
         assert!(
             all_s < 0.7 * all_k,
             "all points: kernel {all_k}, sheets {all_s}"
         );
         assert!(
-            edge_d.len() > 1000 && edge_mean < 0.75,
+            edge_d.len() > 1000 && edge_mean < 0.5,
             "{} edge points, mean {edge_mean}δ",
             edge_d.len()
         );

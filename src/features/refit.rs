@@ -1,0 +1,240 @@
+//! Guided refit: after the sheet passes have pulled each face tight, a wider fit per near-edge
+//! point over the input samples of its own face only. The smoothed cloud says which samples
+//! belong to the point's face (their smoothed normal agrees and their smoothed position lies on
+//! the point's surface); the fit then reads those samples' input positions, whose noise is
+//! independent, so the wider support removes most of the variance a one-sided fit at the
+//! sheets' radius leaves next to an edge (docs/results.md).
+
+use glam::Vec3;
+
+use crate::core::kernel::exp_neg;
+use crate::core::progress::Progress;
+use crate::core::spatial::KdTree;
+use crate::features::sheets;
+
+/// The refit's support radius, in multiples of the sheets' radius (24δ at R = 8δ): on the val
+/// split 16δ, 24δ and 32δ gave near-edge D2M ratios 0.84, 0.75 and 0.74 at 1.5δ.
+pub const SUPPORT: f32 = 3.0;
+
+/// Refit rounds, each guided by the last.
+pub const ROUNDS: usize = 2;
+
+/// A smoothed sample is on the point's face when it lies within this of the point's surface,
+/// in δ: the sheet passes leave a face a few tenths of δ thick.
+const TOLERANCE: f32 = 1.0;
+
+/// ... and its smoothed normal is within 25° of the point's.
+const MIN_COS: f32 = 0.906;
+
+/// A refit that moves a point further than this, in δ, has reached past its face (a fillet, a
+/// small feature): the point keeps its position.
+const MAX_STEP: f32 = 1.0;
+
+/// Fewer samples' weight than this on the face is no wider support.
+const MIN_WEIGHT: f32 = 8.0;
+
+/// Per-thread buffers.
+#[derive(Default)]
+struct Scratch {
+    nbrs: Vec<u32>,
+    /// Spatial weight times normal agreement.
+    base: Vec<f32>,
+    ws: Vec<f32>,
+}
+
+/// A smoothed cloud and the input positions it came from, in the same order.
+#[derive(Clone, Copy)]
+pub struct Guide<'a> {
+    /// Input positions.
+    pub input: &'a [Vec3],
+    /// Smoothed positions.
+    pub positions: &'a [Vec3],
+    /// Smoothed unit normals.
+    pub normals: &'a [Vec3],
+    /// δ of the input (input units).
+    pub delta: f32,
+}
+
+/// Refits the points where `band` is set, over `radius` (input units); the others, and those
+/// whose refit fails or steps too far, get `None`.
+pub fn refit(
+    g: Guide,
+    band: &[bool],
+    radius: f32,
+    progress: &Progress,
+    step: &str,
+) -> Vec<Option<(Vec3, Vec3)>> {
+    let tree = KdTree::new(g.positions);
+    progress.map_indexed(g.positions.len(), step, |i| {
+        if !band[i] {
+            return None;
+        }
+        thread_local!(static S: std::cell::RefCell<Scratch> = std::cell::RefCell::new(Scratch::default()));
+        S.with(|s| {
+            let (x, n) = refit_point(g, &tree, i, radius, &mut s.borrow_mut())?;
+            (x.distance(g.positions[i]) <= MAX_STEP * g.delta).then_some((x, n))
+        })
+    })
+}
+
+/// Point `i`'s projection onto the jet of the input samples on its face, and its normal.
+fn refit_point(
+    g: Guide,
+    tree: &KdTree,
+    i: usize,
+    radius: f32,
+    s: &mut Scratch,
+) -> Option<(Vec3, Vec3)> {
+    let (x, n) = (g.positions[i], g.normals[i]);
+    tree.within_into(x, radius, &mut s.nbrs);
+    let inv = 1.0 / (2.0 * (radius / 2.0).powi(2));
+    s.base.clear();
+    // As in the sheets, the point's own sample gets no say.
+    s.base.extend(s.nbrs.iter().map(|&j| {
+        let j = j as usize;
+        if j == i || g.normals[j].dot(n) < MIN_COS {
+            return 0.0;
+        }
+        exp_neg(-(g.positions[j] - x).length_squared() * inv)
+    }));
+    let inv_t = 1.0 / (2.0 * (TOLERANCE * g.delta).powi(2));
+    let gate = |r: f32| exp_neg(-r * r * inv_t);
+    // The face grows from the point: first the samples near its tangent plane within the
+    // sheets' radius (a parallel wall beyond the tolerance drops out), then those near the
+    // surface fitted to them, then those near the surface refitted to these.
+    let near = (radius / SUPPORT).powi(2);
+    s.ws.clear();
+    s.ws.extend(s.nbrs.iter().zip(&s.base).map(|(&j, &w)| {
+        let d = g.positions[j as usize] - x;
+        if d.length_squared() > near {
+            0.0
+        } else {
+            w * gate(n.dot(d))
+        }
+    }));
+    let mut sw = 0.0;
+    for _ in 0..2 {
+        let face = jet(x, n, s, g.positions, g.normals)?;
+        sw = 0.0;
+        for ((&j, &b), w) in s.nbrs.iter().zip(&s.base).zip(s.ws.iter_mut()) {
+            *w = b * gate(face.residual(g.positions[j as usize]));
+            sw += *w;
+        }
+    }
+    if sw < MIN_WEIGHT {
+        return None;
+    }
+    let (y, m) = jet(x, n, s, g.input, g.normals)?.under(x);
+    y.is_finite().then_some((y, m))
+}
+
+/// The jet of the weighted neighbours' positions in `from`, over their PCA plane near `x`.
+fn jet(x: Vec3, n: Vec3, s: &Scratch, from: &[Vec3], normals: &[Vec3]) -> Option<sheets::Jet> {
+    let items = || {
+        s.nbrs
+            .iter()
+            .zip(&s.ws)
+            .map(|(&j, &w)| (from[j as usize], normals[j as usize], w))
+    };
+    let (foot, up) = sheets::pca_plane(x, n, items());
+    sheets::fit_jet(foot, up, items(), true)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::core::spatial::delta;
+    use crate::features::sheets::{self, SheetScratch};
+    use crate::local::representation::Cloud;
+
+    /// Uniform noise in [−0.5, 0.5] from a grid index.
+    fn h(i: i32, j: i32) -> f32 {
+        ((i * 7919 + j * 104_729) % 1000) as f32 / 1000.0 - 0.5
+    }
+
+    #[test]
+    fn next_to_an_edge_the_wide_refit_beats_a_one_sided_fit_at_the_sheets_radius() {
+        // A 90° ridge, the planes z = 0 (x < 0) and x = 0 (z < 0), on a 0.05 grid with uniform
+        // noise of deviation 1.5 grid steps along the normals; the guide is the clean ridge.
+        let amp = 1.5 * 0.05 * 12f32.sqrt();
+        let (mut clean, mut noisy, mut nrm) = (Vec::new(), Vec::new(), Vec::new());
+        for i in 0..50 {
+            for j in 0..80 {
+                let (u, v) = (-(i as f32) * 0.05 - 0.025, j as f32 * 0.05 - 2.0);
+                clean.push(Vec3::new(u, v, 0.0));
+                noisy.push(Vec3::new(u, v, amp * h(i, j)));
+                nrm.push(Vec3::Z);
+                clean.push(Vec3::new(0.0, v, u));
+                noisy.push(Vec3::new(amp * h(j + 100, i), v, u));
+                nrm.push(Vec3::X);
+            }
+        }
+        let tree = KdTree::new(&noisy);
+        let d = delta(&clean, &KdTree::new(&clean));
+        // Points within 2δ of the edge, away from the ridge's ends.
+        let near: Vec<usize> = (0..clean.len())
+            .filter(|&i| clean[i].x.min(clean[i].z) > -2.0 * d && clean[i].y.abs() < 1.0)
+            .collect();
+        let off = |i: usize, p: Vec3| if nrm[i] == Vec3::Z { p.z } else { p.x }.abs() / d;
+        let band: Vec<bool> = (0..clean.len()).map(|i| near.contains(&i)).collect();
+        let guide = Guide {
+            input: &noisy,
+            positions: &clean,
+            normals: &nrm,
+            delta: d,
+        };
+        let out = refit(guide, &band, 24.0 * d, &Progress::hidden(), "refit");
+        let wide = near
+            .iter()
+            .map(|&i| off(i, out[i].expect("refit").0))
+            .sum::<f32>()
+            / near.len() as f32;
+        let c = Cloud {
+            positions: &noisy,
+            normals: &nrm,
+            tree: &tree,
+            delta: d,
+        };
+        let mut s = SheetScratch::default();
+        let narrow = near
+            .iter()
+            .map(|&i| {
+                sheets::fit(&c, clean[i], 8.0 * d, true, &mut s);
+                off(i, sheets::project(&s, clean[i], 0.866).expect("a sheet").0)
+            })
+            .sum::<f32>()
+            / near.len() as f32;
+        // Measured: 0.022δ against 0.14δ.
+        assert!(wide < 0.3 * narrow, "refit {wide}δ, sheets at 8δ {narrow}δ");
+    }
+
+    #[test]
+    fn regression_parallel_walls_in_one_normal_mode_are_refit_apart() {
+        // The walls x = 0 and x = 0.3 of a slot, six grid steps apart, their normals oriented
+        // alike: a fit over 24δ that took both would sit in the slot's middle.
+        let (mut clean, mut noisy, mut nrm) = (Vec::new(), Vec::new(), Vec::new());
+        for i in 0..61 {
+            for j in 0..61 {
+                let (y, z) = (i as f32 * 0.05 - 1.5, j as f32 * 0.05 - 1.5);
+                for (k, x) in [0.0, 0.3].into_iter().enumerate() {
+                    clean.push(Vec3::new(x, y, z));
+                    noisy.push(Vec3::new(x + 0.02 * h(i + 70 * k as i32, j), y, z));
+                    nrm.push(Vec3::X);
+                }
+            }
+        }
+        let d = delta(&clean, &KdTree::new(&clean));
+        let band = vec![true; clean.len()];
+        let guide = Guide {
+            input: &noisy,
+            positions: &clean,
+            normals: &nrm,
+            delta: d,
+        };
+        let out = refit(guide, &band, 24.0 * d, &Progress::hidden(), "refit");
+        for (i, o) in out.iter().enumerate().step_by(37) {
+            let (x, _) = o.expect("refit");
+            assert!((x.x - clean[i].x).abs() < 0.01, "{x} from {}", clean[i]);
+        }
+    }
+}
