@@ -23,7 +23,7 @@ pub struct Args {
     /// sharpness; the others are barrier methods that cut neighbours at the sharpness field.
     #[arg(long, value_enum, default_value_t = Method::default())]
     method: Method,
-    /// Smoothing passes [default: 3 with sheets, which then refits near-edge points twice over 3R
+    /// Smoothing passes [default: 3 with sheets, which then refits near-edge points twice over 4R
     /// and makes one closing pass; 2 with the others].
     #[arg(long)]
     iterations: Option<usize>,

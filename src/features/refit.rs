@@ -12,9 +12,14 @@ use crate::core::progress::Progress;
 use crate::core::spatial::KdTree;
 use crate::features::sheets;
 
-/// The refit's support radius, in multiples of the sheets' radius (24δ at R = 8δ): on the val
-/// split 16δ, 24δ and 32δ gave near-edge D2M ratios 0.84, 0.75 and 0.74 at 1.5δ.
-pub const SUPPORT: f32 = 3.0;
+/// The refit's support radius, in multiples of the sheets' radius (32δ at R = 8δ): on the val
+/// split 24δ, 32δ and 40δ gave near-edge D2M ratios 0.64, 0.57 and 0.54 at 1.5δ, but 40δ made
+/// smoothing slower than RIMLS (docs/results.md).
+pub const SUPPORT: f32 = 4.0;
+
+/// The face's surface is fitted to at most about this many smoothed samples: its shape need
+/// only be right to a fraction of the tolerance, and the smoothed samples are tight.
+const LABEL_SAMPLES: usize = 256;
 
 /// Refit rounds, each guided by the last.
 pub const ROUNDS: usize = 2;
@@ -113,8 +118,9 @@ fn refit_point(
         }
     }));
     let mut sw = 0.0;
+    let stride = s.nbrs.len().div_ceil(LABEL_SAMPLES);
     for _ in 0..2 {
-        let face = jet(x, n, s, g.positions, g.normals)?;
+        let face = jet(x, n, s, g.positions, g.normals, stride)?;
         sw = 0.0;
         for ((&j, &b), w) in s.nbrs.iter().zip(&s.base).zip(s.ws.iter_mut()) {
             *w = b * gate(face.residual(g.positions[j as usize]));
@@ -124,16 +130,25 @@ fn refit_point(
     if sw < MIN_WEIGHT {
         return None;
     }
-    let (y, m) = jet(x, n, s, g.input, g.normals)?.under(x);
+    let (y, m) = jet(x, n, s, g.input, g.normals, 1)?.under(x);
     y.is_finite().then_some((y, m))
 }
 
-/// The jet of the weighted neighbours' positions in `from`, over their PCA plane near `x`.
-fn jet(x: Vec3, n: Vec3, s: &Scratch, from: &[Vec3], normals: &[Vec3]) -> Option<sheets::Jet> {
+/// The jet of the weighted neighbours' positions in `from` (every `stride`-th), over their PCA
+/// plane near `x`.
+fn jet(
+    x: Vec3,
+    n: Vec3,
+    s: &Scratch,
+    from: &[Vec3],
+    normals: &[Vec3],
+    stride: usize,
+) -> Option<sheets::Jet> {
     let items = || {
         s.nbrs
             .iter()
             .zip(&s.ws)
+            .step_by(stride.max(1))
             .map(|(&j, &w)| (from[j as usize], normals[j as usize], w))
     };
     let (foot, up) = sheets::pca_plane(x, n, items());
@@ -183,7 +198,13 @@ mod tests {
             normals: &nrm,
             delta: d,
         };
-        let out = refit(guide, &band, 24.0 * d, &Progress::hidden(), "refit");
+        let out = refit(
+            guide,
+            &band,
+            SUPPORT * 8.0 * d,
+            &Progress::hidden(),
+            "refit",
+        );
         let wide = near
             .iter()
             .map(|&i| off(i, out[i].expect("refit").0))
@@ -204,14 +225,14 @@ mod tests {
             })
             .sum::<f32>()
             / near.len() as f32;
-        // Measured: 0.022δ against 0.14δ.
+        // Measured: 0.025δ against 0.14δ.
         assert!(wide < 0.3 * narrow, "refit {wide}δ, sheets at 8δ {narrow}δ");
     }
 
     #[test]
     fn regression_parallel_walls_in_one_normal_mode_are_refit_apart() {
         // The walls x = 0 and x = 0.3 of a slot, six grid steps apart, their normals oriented
-        // alike: a fit over 24δ that took both would sit in the slot's middle.
+        // alike: a fit over 32δ that took both would sit in the slot's middle.
         let (mut clean, mut noisy, mut nrm) = (Vec::new(), Vec::new(), Vec::new());
         for i in 0..61 {
             for j in 0..61 {
@@ -231,7 +252,13 @@ mod tests {
             normals: &nrm,
             delta: d,
         };
-        let out = refit(guide, &band, 24.0 * d, &Progress::hidden(), "refit");
+        let out = refit(
+            guide,
+            &band,
+            SUPPORT * 8.0 * d,
+            &Progress::hidden(),
+            "refit",
+        );
         for (i, o) in out.iter().enumerate().step_by(37) {
             let (x, _) = o.expect("refit");
             assert!((x.x - clean[i].x).abs() < 0.01, "{x} from {}", clean[i]);

@@ -1317,8 +1317,8 @@ mod tests {
             all_s / d0,
             edge_d.len()
         );
-        // Measured: near edges 0.19δ0 against the kernel's 0.85δ0, all points 0.120δ0 against
-        // 0.260δ0, 1,802 edge points 0.34δ0 from the edges on average.
+        // Measured: near edges 0.15δ0 against the kernel's 0.85δ0, all points 0.113δ0 against
+        // 0.260δ0, 1,826 edge points 0.27δ0 from the edges on average.
         assert!(ms < 0.3 * mk, "near edges: kernel {mk}, sheets {ms}");
         assert!(
             all_s < 0.7 * all_k,
