@@ -296,8 +296,10 @@ async fn three_replicas_survive_a_kill_9_and_a_rolling_restart_and_end_each_job_
         replicas.iter().map(|r| r.url.clone()).collect::<Vec<_>>(),
     ));
 
-    // 30 jobs, round-robin over the replicas.
-    let body = sphere(6_000);
+    // 30 jobs, round-robin over the replicas, each long enough (a few seconds) that its replica
+    // can be killed between the first progress event and the end: at 6,000 points a job took
+    // about a second and could end first.
+    let body = sphere(24_000);
     let mut ids = Vec::new();
     for i in 0..30 {
         let r = client()

@@ -162,6 +162,23 @@ mod tests {
     use crate::features::sheets::{self, SheetScratch};
     use crate::local::representation::Cloud;
 
+    /// The refit at R = 8δ of the `band` points of `noisy`, guided by the clean positions.
+    fn refit_guided_by_clean(
+        noisy: &[Vec3],
+        clean: &[Vec3],
+        nrm: &[Vec3],
+        band: &[bool],
+        d: f32,
+    ) -> Vec<Option<(Vec3, Vec3)>> {
+        let guide = Guide {
+            input: noisy,
+            positions: clean,
+            normals: nrm,
+            delta: d,
+        };
+        refit(guide, band, SUPPORT * 8.0 * d, &Progress::hidden(), "refit")
+    }
+
     /// Uniform noise in [−0.5, 0.5] from a grid index.
     fn h(i: i32, j: i32) -> f32 {
         ((i * 7919 + j * 104_729) % 1000) as f32 / 1000.0 - 0.5
@@ -192,19 +209,7 @@ mod tests {
             .collect();
         let off = |i: usize, p: Vec3| if nrm[i] == Vec3::Z { p.z } else { p.x }.abs() / d;
         let band: Vec<bool> = (0..clean.len()).map(|i| near.contains(&i)).collect();
-        let guide = Guide {
-            input: &noisy,
-            positions: &clean,
-            normals: &nrm,
-            delta: d,
-        };
-        let out = refit(
-            guide,
-            &band,
-            SUPPORT * 8.0 * d,
-            &Progress::hidden(),
-            "refit",
-        );
+        let out = refit_guided_by_clean(&noisy, &clean, &nrm, &band, d);
         let wide = near
             .iter()
             .map(|&i| off(i, out[i].expect("refit").0))
@@ -246,19 +251,7 @@ mod tests {
         }
         let d = delta(&clean, &KdTree::new(&clean));
         let band = vec![true; clean.len()];
-        let guide = Guide {
-            input: &noisy,
-            positions: &clean,
-            normals: &nrm,
-            delta: d,
-        };
-        let out = refit(
-            guide,
-            &band,
-            SUPPORT * 8.0 * d,
-            &Progress::hidden(),
-            "refit",
-        );
+        let out = refit_guided_by_clean(&noisy, &clean, &nrm, &band, d);
         for (i, o) in out.iter().enumerate().step_by(37) {
             let (x, _) = o.expect("refit");
             assert!((x.x - clean[i].x).abs() < 0.01, "{x} from {}", clean[i]);
