@@ -60,12 +60,13 @@ pub struct Guide<'a> {
     pub delta: f32,
 }
 
-/// Refits the points where `band` is set, over `radius` (input units); the others, and those
-/// whose refit fails or steps too far, get `None`.
+/// Refits the points where `band` is set, over `SUPPORT` times the sheets' radius
+/// `sheet_radius` (input units); the others, and those whose refit fails or steps too far, get
+/// `None`.
 pub fn refit(
     g: Guide,
     band: &[bool],
-    radius: f32,
+    sheet_radius: f32,
     progress: &Progress,
     step: &str,
 ) -> Vec<Option<(Vec3, Vec3)>> {
@@ -76,7 +77,7 @@ pub fn refit(
         }
         thread_local!(static S: std::cell::RefCell<Scratch> = std::cell::RefCell::new(Scratch::default()));
         S.with(|s| {
-            let (x, n) = refit_point(g, &tree, i, radius, &mut s.borrow_mut())?;
+            let (x, n) = refit_point(g, &tree, i, sheet_radius, &mut s.borrow_mut())?;
             (x.distance(g.positions[i]) <= MAX_STEP * g.delta).then_some((x, n))
         })
     })
@@ -87,9 +88,10 @@ fn refit_point(
     g: Guide,
     tree: &KdTree,
     i: usize,
-    radius: f32,
+    sheet_radius: f32,
     s: &mut Scratch,
 ) -> Option<(Vec3, Vec3)> {
+    let radius = SUPPORT * sheet_radius;
     let (x, n) = (g.positions[i], g.normals[i]);
     tree.within_into(x, radius, &mut s.nbrs);
     let inv = 1.0 / (2.0 * (radius / 2.0).powi(2));
@@ -107,7 +109,7 @@ fn refit_point(
     // The face grows from the point: first the samples near its tangent plane within the
     // sheets' radius (a parallel wall beyond the tolerance drops out), then those near the
     // surface fitted to them, then those near the surface refitted to these.
-    let near = (radius / SUPPORT).powi(2);
+    let near = sheet_radius * sheet_radius;
     s.ws.clear();
     s.ws.extend(s.nbrs.iter().zip(&s.base).map(|(&j, &w)| {
         let d = g.positions[j as usize] - x;
@@ -152,7 +154,7 @@ fn jet(
             .map(|(&j, &w)| (from[j as usize], normals[j as usize], w))
     };
     let (foot, up) = sheets::pca_plane(x, n, items());
-    sheets::fit_jet(foot, up, items(), true)
+    sheets::fit_jet(foot, up, items())
 }
 
 #[cfg(test)]
@@ -176,7 +178,7 @@ mod tests {
             normals: nrm,
             delta: d,
         };
-        refit(guide, band, SUPPORT * 8.0 * d, &Progress::hidden(), "refit")
+        refit(guide, band, 8.0 * d, &Progress::hidden(), "refit")
     }
 
     /// Uniform noise in [−0.5, 0.5] from a grid index.

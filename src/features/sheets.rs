@@ -346,14 +346,14 @@ fn layer_split(
 /// quadric's extra terms would only add variance to the foot.
 // Matrix code reads best with indices.
 #[allow(clippy::needless_range_loop)]
-pub(crate) fn jet(
+fn jet(
     p: Vec3,
     m: Vec3,
     items: impl Iterator<Item = (Vec3, Vec3, f32)> + Clone,
     radius: f32,
 ) -> (Vec3, Vec3) {
     let (foot, n) = pca_plane(p, m, items.clone());
-    match fit_jet(foot, n, items, true) {
+    match fit_jet(foot, n, items) {
         Some(j) => {
             let (x, up) = j.at(Vec2::ZERO);
             if !x.is_finite() || (x - foot).length() > radius {
@@ -412,7 +412,6 @@ pub(crate) fn fit_jet(
     foot: Vec3,
     n: Vec3,
     items: impl Iterator<Item = (Vec3, Vec3, f32)>,
-    shrink: bool,
 ) -> Option<Jet> {
     let (t1, t2) = n.any_orthonormal_pair();
     // One pass gathers the moments with weights w (the fit) and w² (its variance).
@@ -432,16 +431,10 @@ pub(crate) fn fit_jet(
         swhh += w * h * h;
         for i in 0..6 {
             atb[i] += w * r[i] * h;
-            if shrink {
-                for j in i..6 {
-                    let rr = r[i] * r[j];
-                    ata[i][j] += w * rr;
-                    bw2[i][j] += w * w * rr;
-                }
-            } else {
-                for j in i..6 {
-                    ata[i][j] += w * r[i] * r[j];
-                }
+            for j in i..6 {
+                let rr = r[i] * r[j];
+                ata[i][j] += w * rr;
+                bw2[i][j] += w * w * rr;
             }
         }
     }
@@ -457,15 +450,6 @@ pub(crate) fn fit_jet(
     }
     let plane_m: [[f64; 3]; 3] = std::array::from_fn(|i| std::array::from_fn(|j| ata[i][j]));
     let cq = solve(ata, atb)?;
-    if !shrink {
-        return Some(Jet {
-            origin: foot,
-            t1,
-            t2,
-            n,
-            c: cq.map(|c| c as f32),
-        });
-    }
     let cp = solve(plane_m, [atb[0], atb[1], atb[2]])?;
     let mut unit = [0f64; 6];
     unit[0] = 1.0;

@@ -751,8 +751,7 @@ fn smooth_ordered(
                 delta,
             };
             let step = format!("refit {}/{refits}", it - passes + 1);
-            let r = refit::SUPPORT * params.radius * delta;
-            let out = refit::refit(guide, &sided, r, progress, &step);
+            let out = refit::refit(guide, &sided, params.radius * delta, progress, &step);
             if progress.is_cancelled() {
                 break;
             }
