@@ -10,7 +10,7 @@ use glam::Vec3;
 use crate::core::kernel::exp_neg;
 use crate::core::progress::Progress;
 use crate::core::spatial::KdTree;
-use crate::features::sheets;
+use crate::features::sheets::{self, Jet};
 
 /// The refit's support radius, in multiples of the sheets' radius (32δ at R = 8δ): on the val
 /// split 24δ, 32δ and 40δ gave near-edge D2M ratios 0.64, 0.57 and 0.54 at 1.5δ, but 40δ made
@@ -60,6 +60,20 @@ pub struct Guide<'a> {
     pub delta: f32,
 }
 
+/// One point's refit: its position and normal on its face's surface, and that surface.
+#[derive(Debug, Clone, Copy)]
+pub struct Refit {
+    /// The point projected onto its face.
+    pub position: Vec3,
+    /// The face's unit normal there.
+    pub normal: Vec3,
+    /// The face's surface: a jet of the face's input samples over `SUPPORT` × the sheets' radius.
+    pub face: Jet,
+    /// Those samples' residual deviation from it, trimmed of outliers (input units): the
+    /// noise, without a misfit where a few samples of a fillet or a neighbour got in.
+    pub deviation: f32,
+}
+
 /// Refits the points where `band` is set, over `SUPPORT` times the sheets' radius
 /// `sheet_radius` (input units); the others, and those whose refit fails or steps too far, get
 /// `None`.
@@ -69,7 +83,7 @@ pub fn refit(
     sheet_radius: f32,
     progress: &Progress,
     step: &str,
-) -> Vec<Option<(Vec3, Vec3)>> {
+) -> Vec<Option<Refit>> {
     let tree = KdTree::new(g.positions);
     progress.map_indexed(g.positions.len(), step, |i| {
         if !band[i] {
@@ -77,20 +91,20 @@ pub fn refit(
         }
         thread_local!(static S: std::cell::RefCell<Scratch> = std::cell::RefCell::new(Scratch::default()));
         S.with(|s| {
-            let (x, n) = refit_point(g, &tree, i, sheet_radius, &mut s.borrow_mut())?;
-            (x.distance(g.positions[i]) <= MAX_STEP * g.delta).then_some((x, n))
+            let r = refit_point(g, &tree, i, sheet_radius, &mut s.borrow_mut())?;
+            (r.position.distance(g.positions[i]) <= MAX_STEP * g.delta).then_some(r)
         })
     })
 }
 
-/// Point `i`'s projection onto the jet of the input samples on its face, and its normal.
+/// Point `i`'s projection onto the jet of the input samples on its face.
 fn refit_point(
     g: Guide,
     tree: &KdTree,
     i: usize,
     sheet_radius: f32,
     s: &mut Scratch,
-) -> Option<(Vec3, Vec3)> {
+) -> Option<Refit> {
     let radius = SUPPORT * sheet_radius;
     let (x, n) = (g.positions[i], g.normals[i]);
     tree.within_into(x, radius, &mut s.nbrs);
@@ -132,8 +146,47 @@ fn refit_point(
     if sw < MIN_WEIGHT {
         return None;
     }
-    let (y, m) = jet(x, n, s, g.input, g.normals, 1)?.under(x);
-    y.is_finite().then_some((y, m))
+    let face = jet(x, n, s, g.input, g.normals, 1)?;
+    let (position, normal) = face.under(x);
+    position.is_finite().then_some(Refit {
+        position,
+        normal,
+        face,
+        deviation: trimmed_deviation(&face, s, g.input),
+    })
+}
+
+/// Trimming rounds of [`trimmed_deviation`].
+const TRIM_ROUNDS: usize = 3;
+
+/// Residuals beyond this many deviations are trimmed.
+const TRIM_AT: f32 = 2.5;
+
+/// The weighted RMS residual of the neighbours' positions in `from` from `face`, recomputed
+/// over those within `TRIM_AT` of the last estimate.
+fn trimmed_deviation(face: &Jet, s: &mut Scratch, from: &[Vec3]) -> f32 {
+    s.base.clear();
+    s.base.extend(
+        s.nbrs
+            .iter()
+            .map(|&j| face.residual(from[j as usize]).powi(2)),
+    );
+    let mut var = f32::INFINITY;
+    for _ in 0..=TRIM_ROUNDS {
+        let cut = TRIM_AT * TRIM_AT * var;
+        let (mut sw, mut swr) = (0.0f32, 0.0f32);
+        for (&r2, &w) in s.base.iter().zip(&s.ws) {
+            if r2 <= cut {
+                sw += w;
+                swr += w * r2;
+            }
+        }
+        if sw <= 0.0 {
+            break;
+        }
+        var = swr / sw;
+    }
+    var.sqrt()
 }
 
 /// The jet of the weighted neighbours' positions in `from` (every `stride`-th), over their PCA
@@ -171,7 +224,7 @@ mod tests {
         nrm: &[Vec3],
         band: &[bool],
         d: f32,
-    ) -> Vec<Option<(Vec3, Vec3)>> {
+    ) -> Vec<Option<Refit>> {
         let guide = Guide {
             input: noisy,
             positions: clean,
@@ -214,7 +267,7 @@ mod tests {
         let out = refit_guided_by_clean(&noisy, &clean, &nrm, &band, d);
         let wide = near
             .iter()
-            .map(|&i| off(i, out[i].expect("refit").0))
+            .map(|&i| off(i, out[i].expect("refit").position))
             .sum::<f32>()
             / near.len() as f32;
         let c = Cloud {
@@ -255,7 +308,7 @@ mod tests {
         let band = vec![true; clean.len()];
         let out = refit_guided_by_clean(&noisy, &clean, &nrm, &band, d);
         for (i, o) in out.iter().enumerate().step_by(37) {
-            let (x, _) = o.expect("refit");
+            let x = o.expect("refit").position;
             assert!((x.x - clean[i].x).abs() < 0.01, "{x} from {}", clean[i]);
         }
     }

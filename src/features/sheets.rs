@@ -367,7 +367,7 @@ fn jet(
 
 /// A quadric height field over a plane: h = c0 + c1 u + c2 v + c3 u² + c4 uv + c5 v².
 #[derive(Debug, Clone, Copy)]
-pub(crate) struct Jet {
+pub struct Jet {
     origin: Vec3,
     t1: Vec3,
     t2: Vec3,
@@ -376,6 +376,18 @@ pub(crate) struct Jet {
 }
 
 impl Jet {
+    /// The plane through `origin` with unit normal `n`, as a jet.
+    pub fn plane(origin: Vec3, n: Vec3) -> Self {
+        let (t1, t2) = n.any_orthonormal_pair();
+        Jet {
+            origin,
+            t1,
+            t2,
+            n,
+            c: [0.0; 6],
+        }
+    }
+
     /// The surface point over (u, v) and its unit normal.
     fn at(&self, uv: Vec2) -> (Vec3, Vec3) {
         let (u, v, c) = (uv.x, uv.y, &self.c);
@@ -561,15 +573,28 @@ pub fn nearest(sheets: &[Sheet], p: Vec3) -> Option<usize> {
 /// The point nearest to `p` on the line where the tangent planes of sheets `a` and `b` meet;
 /// `None` when they are within `min_angle_cos` of parallel.
 pub fn crease_point(a: &Sheet, b: &Sheet, p: Vec3, min_angle_cos: f32) -> Option<Vec3> {
-    let c = a.normal.dot(b.normal);
+    plane_crease(a.foot, a.normal, b.foot, b.normal, p, min_angle_cos)
+}
+
+/// The point nearest to `p` on the line where the planes through `fa` and `fb` with unit
+/// normals `na` and `nb` meet; `None` when they are within `min_angle_cos` of parallel.
+pub fn plane_crease(
+    fa: Vec3,
+    na: Vec3,
+    fb: Vec3,
+    nb: Vec3,
+    p: Vec3,
+    min_angle_cos: f32,
+) -> Option<Vec3> {
+    let c = na.dot(nb);
     if c.abs() > min_angle_cos {
         return None;
     }
-    let (da, db) = (a.normal.dot(p - a.foot), b.normal.dot(p - b.foot));
+    let (da, db) = (na.dot(p - fa), nb.dot(p - fb));
     let det = 1.0 - c * c;
     let alpha = (da - c * db) / det;
     let beta = (db - c * da) / det;
-    let x = p - alpha * a.normal - beta * b.normal;
+    let x = p - alpha * na - beta * nb;
     x.is_finite().then_some(x)
 }
 

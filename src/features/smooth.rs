@@ -1,6 +1,7 @@
 //! Feature-aware smoothing (thesis §3.3): the anisotropic Gaussian kernel of §3.3.2
 //! (Algorithm 3) shaped by the sharpness field, the barrier-plane variants of §3.3.1, and
-//! edge placement (clones of near-edge points climbing the sharpness field to its ridge).
+//! edge placement (clones of near-edge points climbing the sharpness field to its ridge; the
+//! sheets method places its own in `edge_points`).
 
 use glam::{Vec2, Vec3};
 use rayon::prelude::*;
@@ -11,6 +12,7 @@ use crate::core::mls::{Scratch, Surface};
 use crate::core::normals;
 use crate::core::progress::Progress;
 use crate::core::spatial::{self, KdTree};
+use crate::features::edge_points;
 use crate::features::edges::{Barrier, EdgeGraph};
 use crate::features::field::Field;
 use crate::features::refit;
@@ -45,9 +47,6 @@ const CLONE_TRAVEL: f32 = 4.0;
 
 /// Sheets meeting at more than 30° (this cosine) make a crease.
 const CREASE_COS: f32 = 0.866;
-
-/// A point this close to a second sheet (in δ) is near enough to the edge to place a point on it.
-const EDGE_BAND: f32 = 1.5;
 
 /// How neighbours across sharp edges are excluded from the weighted average.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -647,46 +646,6 @@ fn sheets_pass(
     })
 }
 
-/// Edge points of [`Method::Sheets`]: for each point that had two sheets in the last pass and
-/// lies within `EDGE_BAND` of a second sheet that meets its own at more than 30°, the nearest
-/// point of the two tangent planes' line, kept when it lies within 2δ of the point. Normal: the
-/// point's own sheet's.
-fn place_on_sheet_edges(
-    f: &Field,
-    sided: &[bool],
-    params: &Params,
-    progress: &Progress,
-) -> Vec<(Vec3, Vec3, f32)> {
-    let radius = params.radius * f.delta;
-    let sphere = params.fit == Fit::Sphere;
-    let cos = CREASE_COS;
-    let out = progress.map_indexed(f.positions.len(), "place edges", |i| {
-        thread_local!(static S: std::cell::RefCell<SheetScratch> = std::cell::RefCell::new(SheetScratch::default()));
-        S.with(|s| {
-            // Only a point that saw two sheets in the last pass is near an edge.
-            if !sided[i] {
-                return None;
-            }
-            let mut s = s.borrow_mut();
-            let p = f.positions[i];
-            sheets::fit(&f.cloud, p, radius, sphere, &mut s);
-            let a = sheets::nearest(&s.sheets, p)?;
-            let own = s.sheets[a];
-            let (mut best, mut best_d) = (None, EDGE_BAND * f.delta);
-            for (b, other) in s.sheets.iter().enumerate() {
-                let d = other.foot.distance(p);
-                if b != a && d < best_d && own.normal.dot(other.normal) < cos {
-                    best = Some(*other);
-                    best_d = d;
-                }
-            }
-            let x = sheets::crease_point(&own, &best?, p, cos)?;
-            (x.distance(p) <= 2.0 * f.delta).then_some((x, own.normal, 1.0))
-        })
-    });
-    out.into_iter().flatten().collect()
-}
-
 /// Smooths the field's cloud; radii in δ of the input. Works on the points in Morton order
 /// and returns them in input order; each pass builds a tree over the moved points.
 pub fn smooth(
@@ -732,6 +691,8 @@ fn smooth_ordered(
     let mut pos = field.positions.to_vec();
     let mut nrm = field.normals.to_vec();
     let mut sided = vec![false; pos.len()];
+    // Each refit point's face, from the last refit round: edge points sit where two meet.
+    let mut faces: Vec<Option<refit::Refit>> = vec![None; pos.len()];
     let stuck = degenerate_neighbourhoods(field, params.radius * delta);
     let passes = params.iterations.max(1);
     let refits = if params.method == Method::Sheets {
@@ -756,8 +717,9 @@ fn smooth_ordered(
                 break;
             }
             for (i, o) in out.into_iter().enumerate() {
-                if let (Some(o), false) = (o, stuck[i]) {
-                    (pos[i], nrm[i]) = o;
+                faces[i] = o.filter(|_| !stuck[i]);
+                if let Some(o) = faces[i] {
+                    (pos[i], nrm[i]) = (o.position, o.normal);
                 }
             }
         } else {
@@ -789,7 +751,14 @@ fn smooth_ordered(
         let tree = KdTree::new(&pos);
         let f = Field::new(&pos, &nrm, sharpness, &tree, delta);
         let placed = if params.method == Method::Sheets {
-            place_on_sheet_edges(&f, &sided, params, progress)
+            let inputs = edge_points::Inputs {
+                smoothed: &f.cloud,
+                input: &field.cloud,
+                sided: &sided,
+                faces: &faces,
+            };
+            let sphere = params.fit == Fit::Sphere;
+            edge_points::place(&inputs, params.radius * delta, sphere, CREASE_COS, progress)
         } else {
             place_on_edges(&f, &sided, params.s_min, progress)
         };
@@ -1317,7 +1286,7 @@ mod tests {
             edge_d.len()
         );
         // Measured: near edges 0.15δ0 against the kernel's 0.85δ0, all points 0.113δ0 against
-        // 0.260δ0, 1,826 edge points 0.27δ0 from the edges on average.
+        // 0.260δ0, 1,971 edge points 0.28δ0 from the edges on average.
         assert!(ms < 0.3 * mk, "near edges: kernel {mk}, sheets {ms}");
         assert!(
             all_s < 0.7 * all_k,
