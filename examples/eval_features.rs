@@ -4,7 +4,10 @@
 //! length within 2δ of the graph). δ is that of the clean samples. Each cloud is scored with
 //! the CNN sharpness field and, as a reference, with the exact ground truth.
 //!
-//! `cargo run --release --example eval_features -- ../shared/data/meshes [points]`
+//! A third row per cloud scores the graph `chains::link` makes of the edge points that the
+//! default smoothing (sheets) places; `--points-only` runs that row alone.
+//!
+//! `cargo run --release --example eval_features -- ../shared/data/meshes [points] [--points-only]`
 
 use std::collections::HashMap;
 use std::path::Path;
@@ -15,6 +18,7 @@ use crease::core::progress::Progress;
 use crease::core::sampling::{self, SampleMethod};
 use crease::core::spatial::{delta, KdTree};
 use crease::data::synth::{self, Feature};
+use crease::features::chains;
 use crease::features::edges::EdgeGraph;
 use crease::features::segment::SegmentMethod;
 use crease::pipeline::{self, Stage};
@@ -120,8 +124,34 @@ fn graph_scores(g: &EdgeGraph, feats: &[Feature], d: f32) -> (f32, f32) {
     )
 }
 
+/// The graph `chains::link` makes of the edge points of the default smoothing of `c`:
+/// ((vertices, corners), precision within 1δ, coverage within 2δ).
+fn edge_point_graph(
+    c: &crease::core::cloud::PointCloud,
+    feats: &[Feature],
+    d: f32,
+    progress: &Progress,
+) -> ((usize, usize), f32, f32) {
+    let sm = Stage::default_of("smooth").expect("smooth stage");
+    let out = pipeline::run(c.clone(), &[sm], progress)
+        .expect("smooth")
+        .cloud;
+    let e = out.attribute("edge").expect("edge attribute");
+    let nrm = out.normals.as_ref().expect("normals");
+    let (pts, ns): (Vec<Vec3>, Vec<Vec3>) = (0..out.len())
+        .filter(|&i| e.get_f32(i) > 0.5)
+        .map(|i| (out.positions[i], nrm[i]))
+        .unzip();
+    let din = delta(&c.positions, &KdTree::new(&c.positions));
+    let g = chains::link(&pts, &ns, din);
+    let (prec, cov) = graph_scores(&g, feats, d);
+    let corners = g.corner.iter().filter(|&&c| c).count();
+    ((g.points.len(), corners), prec, cov)
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().collect();
+    let points_only = args.iter().any(|a| a == "--points-only");
     let dir = args.get(1).map_or("../shared/data/meshes", String::as_str);
     let points: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(20_000);
     let meshes = [
@@ -148,6 +178,17 @@ fn main() {
             let c = pipeline::run(c, &[Stage::Normals { k: 30 }], &progress)
                 .expect("normals")
                 .cloud;
+            // The graph of the edge points the default smoothing places.
+            let (n, prec, cov) = edge_point_graph(&c, &feats, d, &progress);
+            println!(
+                "| {} | {noise}δ | smoothing's edge points | {faces_all} ({faces_big}) | – | – | {} | {} | {prec:.2} | {cov:.2} |",
+                name.split('.').next().unwrap_or(name),
+                n.0,
+                n.1,
+            );
+            if points_only {
+                continue;
+            }
             let sharp = Stage::Sharpness {
                 model: "sharpness-hm-stn".into(),
                 radius: 8.0,

@@ -9,7 +9,7 @@ use glam::Vec3;
 use crate::core::kernel::exp_neg;
 use crate::core::progress::Progress;
 use crate::features::refit::Refit;
-use crate::features::sheets::{self, Jet, SheetScratch};
+use crate::features::sheets::{self, Jet, Sheet, SheetScratch};
 use crate::local::representation::Cloud;
 
 /// A point this close to a second sheet, in δ, places a clone on their crease. Points are about
@@ -46,55 +46,68 @@ const SPACING: f32 = 0.5;
 /// Steps of the alternating projection onto two faces' surfaces.
 const CREASE_STEPS: usize = 4;
 
-/// What edge placement reads: the smoothed cloud, the input it came from, and the last pass.
+/// A point's two sheets at a crease, from a sheets pass: its own (the nearest) and the nearest
+/// other within `BAND` that meets it at a crease, with the side each lies on of the other.
+#[derive(Debug, Clone, Copy)]
+pub struct Crease {
+    own: Sheet,
+    other: Sheet,
+    /// `sides[0]`: the side (±1) of the other sheet that the own sheet's points lie on;
+    /// `sides[1]` the converse.
+    sides: [f32; 2],
+}
+
+/// The crease of the sheets `s` fitted at `p` (δ in input units): `None` unless a second sheet
+/// within `BAND` meets the nearest at more than `acos(crease_cos)`.
+pub fn crease_of(s: &SheetScratch, p: Vec3, delta: f32, crease_cos: f32) -> Option<Crease> {
+    let a = sheets::nearest(&s.sheets, p)?;
+    let own = s.sheets[a];
+    let mut best: Option<(usize, f32)> = None;
+    for (b, other) in s.sheets.iter().enumerate() {
+        let d = other.foot.distance(p);
+        if b != a
+            && d < BAND * delta
+            && own.normal.dot(other.normal) < crease_cos
+            && best.is_none_or(|(_, bd)| d < bd)
+        {
+            best = Some((b, d));
+        }
+    }
+    let (b, _) = best?;
+    Some(Crease {
+        own,
+        other: s.sheets[b],
+        sides: [s.side[a][b], s.side[b][a]],
+    })
+}
+
+/// What edge placement reads: the smoothed cloud, the input it came from, each point's crease
+/// in the last sheets pass and its refit.
 pub struct Inputs<'a> {
     /// The smoothed cloud.
     pub smoothed: &'a Cloud<'a>,
     /// The input cloud, in the same order.
     pub input: &'a Cloud<'a>,
-    /// Whether each point saw two sheets in the last pass.
-    pub sided: &'a [bool],
+    /// Each point's crease in the last sheets pass.
+    pub creases: &'a [Option<Crease>],
     /// Each point's refit in the last refit round.
     pub faces: &'a [Option<Refit>],
 }
 
-/// Edge points: position, normal (the point's own face's) and sharpness 1. For each point that
-/// saw two sheets (at `radius`, input units; quadrics when `quadric`) and lies within `BAND` of
-/// a second sheet meeting its own at more than `acos(crease_cos)`, the nearest point where the
-/// two faces' surfaces meet, kept when it lies within `TRAVEL` and passes the wedge test.
-pub fn place(
-    v: &Inputs,
-    radius: f32,
-    quadric: bool,
-    crease_cos: f32,
-    progress: &Progress,
-) -> Vec<(Vec3, Vec3, f32)> {
+/// Edge points: position, normal (the point's own face's) and sharpness 1. For each point with
+/// a crease, the nearest point where the two faces' surfaces meet (the refit faces where there
+/// are, else the sheets' tangent planes), kept when it lies within `TRAVEL` and passes the
+/// wedge test.
+pub fn place(v: &Inputs, crease_cos: f32, progress: &Progress) -> Vec<(Vec3, Vec3, f32)> {
     let c = v.smoothed;
     let delta = c.delta;
     let out = progress.map_indexed(c.positions.len(), "place edges", |i| {
-        thread_local!(static S: std::cell::RefCell<(SheetScratch, Vec<u32>)> = std::cell::RefCell::new(Default::default()));
-        S.with(|s| {
-            if !v.sided[i] {
-                return None;
-            }
-            let (s, nbrs) = &mut *s.borrow_mut();
+        let k = v.creases[i]?;
+        thread_local!(static S: std::cell::RefCell<Vec<u32>> = const { std::cell::RefCell::new(Vec::new()) });
+        S.with(|nbrs| {
+            let nbrs = &mut *nbrs.borrow_mut();
             let p = c.positions[i];
-            sheets::fit(c, p, radius, quadric, s);
-            let a = sheets::nearest(&s.sheets, p)?;
-            let own = s.sheets[a];
-            let mut best: Option<(usize, f32)> = None;
-            for (b, other) in s.sheets.iter().enumerate() {
-                let d = other.foot.distance(p);
-                if b != a
-                    && d < BAND * delta
-                    && own.normal.dot(other.normal) < crease_cos
-                    && best.is_none_or(|(_, bd)| d < bd)
-                {
-                    best = Some((b, d));
-                }
-            }
-            let (b, _) = best?;
-            let other = s.sheets[b];
+            let (own, other) = (k.own, k.other);
             let x0 = sheets::crease_point(&own, &other, p, crease_cos)?;
             // A face that was not refit is its sheet's tangent plane, of unknown deviation.
             let own_face = v.faces[i].map_or((Jet::plane(own.foot, own.normal), f32::NAN), |r| {
@@ -106,7 +119,7 @@ pub fn place(
             let wedge = Wedge {
                 faces: [own_face.0, other_face.0],
                 deviation: own_face.1.max(other_face.1),
-                sides: [s.side[a][b], s.side[b][a]],
+                sides: k.sides,
             };
             (x.distance(p) <= TRAVEL * delta && wedge.fits(v.input, x, nbrs))
                 .then_some((x, own.normal, 1.0))
@@ -292,14 +305,15 @@ mod tests {
 
     #[test]
     fn regression_a_rounded_edge_gets_few_points_off_its_surface() {
-        // A fillet of radius 3δ, whose faces' planes meet 1.2δ off its arc. Measured: 46 edge
-        // points against 354 on the sharp edge; 254 without the wedge test, 84 with the faces'
+        // A fillet of radius 3δ, whose faces' planes meet 1.2δ off its arc. Measured: 48 edge
+        // points against 354 on the sharp edge; 255 without the wedge test, 84 with the faces'
         // untrimmed deviation.
         let (sharp, nrm) = edge(0.0);
         let d = delta(&sharp, &KdTree::new(&sharp));
         let sharp = edge_points_of(&sharp, &nrm).0.len();
         let (pos, nrm) = edge(3.0 * d);
         let (pts, _) = edge_points_of(&pos, &nrm);
+        eprintln!("{} edge points on the fillet, {sharp} on the sharp edge", pts.len());
         assert!(
             (pts.len() as f32) < 0.2 * sharp as f32,
             "{} edge points on a fillet ({sharp} on the sharp edge)",

@@ -1,6 +1,7 @@
 //! Features computed from local representations: model inference, the sharpness field, and
 //! what reads it (smoothing, segmentation, the edge graph). Imports `core` and `local` only.
 
+pub mod chains;
 pub mod edge_points;
 pub mod edges;
 pub mod field;

@@ -70,17 +70,20 @@ pub struct Refit {
     /// The face's surface: a jet of the face's input samples over `SUPPORT` × the sheets' radius.
     pub face: Jet,
     /// Those samples' residual deviation from it, trimmed of outliers (input units): the
-    /// noise, without a misfit where a few samples of a fillet or a neighbour got in.
+    /// noise, without a misfit where a few samples of a fillet or a neighbour got in. NaN
+    /// unless asked for.
     pub deviation: f32,
 }
 
 /// Refits the points where `band` is set, over `SUPPORT` times the sheets' radius
 /// `sheet_radius` (input units); the others, and those whose refit fails or steps too far, get
-/// `None`.
+/// `None`. Measures each face's deviation when `deviation` (the last round: edge points read
+/// it).
 pub fn refit(
     g: Guide,
     band: &[bool],
     sheet_radius: f32,
+    deviation: bool,
     progress: &Progress,
     step: &str,
 ) -> Vec<Option<Refit>> {
@@ -91,7 +94,7 @@ pub fn refit(
         }
         thread_local!(static S: std::cell::RefCell<Scratch> = std::cell::RefCell::new(Scratch::default()));
         S.with(|s| {
-            let r = refit_point(g, &tree, i, sheet_radius, &mut s.borrow_mut())?;
+            let r = refit_point(g, &tree, i, sheet_radius, deviation, &mut s.borrow_mut())?;
             (r.position.distance(g.positions[i]) <= MAX_STEP * g.delta).then_some(r)
         })
     })
@@ -103,6 +106,7 @@ fn refit_point(
     tree: &KdTree,
     i: usize,
     sheet_radius: f32,
+    deviation: bool,
     s: &mut Scratch,
 ) -> Option<Refit> {
     let radius = SUPPORT * sheet_radius;
@@ -148,11 +152,16 @@ fn refit_point(
     }
     let face = jet(x, n, s, g.input, g.normals, 1)?;
     let (position, normal) = face.under(x);
+    let deviation = if deviation {
+        trimmed_deviation(&face, s, g.input)
+    } else {
+        f32::NAN
+    };
     position.is_finite().then_some(Refit {
         position,
         normal,
         face,
-        deviation: trimmed_deviation(&face, s, g.input),
+        deviation,
     })
 }
 
@@ -231,7 +240,7 @@ mod tests {
             normals: nrm,
             delta: d,
         };
-        refit(guide, band, 8.0 * d, &Progress::hidden(), "refit")
+        refit(guide, band, 8.0 * d, false, &Progress::hidden(), "refit")
     }
 
     /// Uniform noise in [−0.5, 0.5] from a grid index.

@@ -630,6 +630,19 @@ fn sheets_pass(
     progress: &Progress,
     step: &str,
 ) -> Vec<(Vec3, Vec3, bool)> {
+    sheets_pass_with_creases(f, params, progress, step)
+        .into_iter()
+        .map(|(p, n, sided, _)| (p, n, sided))
+        .collect()
+}
+
+/// [`sheets_pass`] that also returns each point's crease (for edge points).
+fn sheets_pass_with_creases(
+    f: &Field,
+    params: &Params,
+    progress: &Progress,
+    step: &str,
+) -> Vec<(Vec3, Vec3, bool, Option<edge_points::Crease>)> {
     let radius = params.radius * f.delta;
     let sphere = params.fit == Fit::Sphere;
     progress.map_indexed(f.positions.len(), step, |i| {
@@ -638,9 +651,15 @@ fn sheets_pass(
             let mut s = s.borrow_mut();
             let p = f.positions[i];
             sheets::fit(&f.cloud, p, radius, sphere, &mut s);
+            let sided = s.sheets.len() > 1;
+            let crease = if sided {
+                edge_points::crease_of(&s, p, f.delta, CREASE_COS)
+            } else {
+                None
+            };
             match sheets::project(&s, p, CREASE_COS) {
-                Some((x, n)) => (x, n, s.sheets.len() > 1),
-                None => (p, f.normals[i], false),
+                Some((x, n)) => (x, n, sided, crease),
+                None => (p, f.normals[i], false, None),
             }
         })
     })
@@ -693,6 +712,8 @@ fn smooth_ordered(
     let mut sided = vec![false; pos.len()];
     // Each refit point's face, from the last refit round: edge points sit where two meet.
     let mut faces: Vec<Option<refit::Refit>> = vec![None; pos.len()];
+    // Each point's crease in the last sheets pass: edge points start from it.
+    let mut creases: Vec<Option<edge_points::Crease>> = vec![None; pos.len()];
     let stuck = degenerate_neighbourhoods(field, params.radius * delta);
     let passes = params.iterations.max(1);
     let refits = if params.method == Method::Sheets {
@@ -712,7 +733,9 @@ fn smooth_ordered(
                 delta,
             };
             let step = format!("refit {}/{refits}", it - passes + 1);
-            let out = refit::refit(guide, &sided, params.radius * delta, progress, &step);
+            let last = it + 1 == passes + refits;
+            let r = params.radius * delta;
+            let out = refit::refit(guide, &sided, r, last, progress, &step);
             if progress.is_cancelled() {
                 break;
             }
@@ -732,6 +755,18 @@ fn smooth_ordered(
             };
             let f = Field::new(&pos, &nrm, sharpness, tree, delta);
             let step = format!("smooth {}/{total}", it + 1);
+            if params.method == Method::Sheets {
+                let out = sheets_pass_with_creases(&f, params, progress, &step);
+                if progress.is_cancelled() {
+                    break;
+                }
+                for (i, o) in out.into_iter().enumerate() {
+                    if !stuck[i] {
+                        (pos[i], nrm[i], sided[i], creases[i]) = o;
+                    }
+                }
+                continue;
+            }
             let out = smooth_pass(&f, params, barriers.as_ref(), progress, &step);
             if progress.is_cancelled() {
                 break;
@@ -754,11 +789,10 @@ fn smooth_ordered(
             let inputs = edge_points::Inputs {
                 smoothed: &f.cloud,
                 input: &field.cloud,
-                sided: &sided,
+                creases: &creases,
                 faces: &faces,
             };
-            let sphere = params.fit == Fit::Sphere;
-            edge_points::place(&inputs, params.radius * delta, sphere, CREASE_COS, progress)
+            edge_points::place(&inputs, CREASE_COS, progress)
         } else {
             place_on_edges(&f, &sided, params.s_min, progress)
         };
