@@ -313,7 +313,10 @@ mod tests {
         let sharp = edge_points_of(&sharp, &nrm).0.len();
         let (pos, nrm) = edge(3.0 * d);
         let (pts, _) = edge_points_of(&pos, &nrm);
-        eprintln!("{} edge points on the fillet, {sharp} on the sharp edge", pts.len());
+        eprintln!(
+            "{} edge points on the fillet, {sharp} on the sharp edge",
+            pts.len()
+        );
         assert!(
             (pts.len() as f32) < 0.2 * sharp as f32,
             "{} edge points on a fillet ({sharp} on the sharp edge)",
