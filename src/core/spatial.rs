@@ -80,6 +80,17 @@ pub fn delta(positions: &[Vec3], tree: &KdTree) -> f32 {
     *m
 }
 
+/// Indices of the first of `positions` in each axis-aligned cube of side `side` (input units),
+/// in the order given: a thinning to about one point per cube.
+pub fn first_per_cube(positions: impl Iterator<Item = Vec3>, side: f32) -> Vec<usize> {
+    let mut seen = std::collections::HashSet::new();
+    positions
+        .enumerate()
+        .filter(|(_, p)| seen.insert((*p / side).floor().as_ivec3().to_array()))
+        .map(|(i, _)| i)
+        .collect()
+}
+
 /// The points' indices in Morton (Z-curve) order of their positions: points near in space come
 /// near in the order, so per-point work done in that order reads its neighbours from nearby
 /// memory. Positions must be finite.
@@ -176,5 +187,15 @@ mod tests {
         let k = t.knn(q, 5);
         assert_eq!(k.len(), 5);
         assert!(k.windows(2).all(|w| w[0].1 <= w[1].1));
+    }
+
+    #[test]
+    fn thinning_keeps_one_point_per_cube() {
+        let pts: Vec<Vec3> = (0..100)
+            .map(|k| Vec3::new(0.005 + k as f32 * 0.01, 0.0, 0.0))
+            .collect();
+        let kept = first_per_cube(pts.iter().copied(), 0.1);
+        assert_eq!(kept.len(), 10);
+        assert_eq!(pts[kept[1]], Vec3::new(0.105, 0.0, 0.0));
     }
 }

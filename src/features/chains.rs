@@ -7,7 +7,7 @@ use std::collections::HashSet;
 use glam::Vec3;
 
 use crate::core::normals;
-use crate::core::spatial::KdTree;
+use crate::core::spatial::{self, KdTree};
 use crate::features::edges::EdgeGraph;
 
 /// Vertices are thinned to the first in each cube of this side, in δ.
@@ -32,17 +32,7 @@ pub fn link(points: &[Vec3], normals: &[Vec3], delta: f32) -> EdgeGraph {
         return EdgeGraph::default();
     }
     let all = KdTree::new(points);
-    let mut seen = HashSet::new();
-    let keep: Vec<usize> = (0..points.len())
-        .filter(|&i| {
-            seen.insert(
-                (points[i] / (SPACING * delta))
-                    .floor()
-                    .as_ivec3()
-                    .to_array(),
-            )
-        })
-        .collect();
+    let keep = spatial::first_per_cube(points.iter().copied(), SPACING * delta);
     let verts: Vec<Vec3> = keep.iter().map(|&i| points[i]).collect();
     let dirs: Vec<Vec3> = verts
         .iter()

@@ -2,12 +2,11 @@
 //! face's surface meets the other face's, and is kept only where the input samples around that
 //! spot fit the two faces; clones are then thinned to one per small cube.
 
-use std::collections::HashSet;
-
 use glam::Vec3;
 
 use crate::core::kernel::exp_neg;
 use crate::core::progress::Progress;
+use crate::core::spatial;
 use crate::features::refit::Refit;
 use crate::features::sheets::{self, Jet, Sheet, SheetScratch};
 use crate::local::representation::Cloud;
@@ -125,7 +124,11 @@ pub fn place(v: &Inputs, crease_cos: f32, progress: &Progress) -> Vec<(Vec3, Vec
                 .then_some((x, own.normal, 1.0))
         })
     });
-    thin(out.into_iter().flatten(), SPACING * delta)
+    let placed: Vec<(Vec3, Vec3, f32)> = out.into_iter().flatten().collect();
+    spatial::first_per_cube(placed.iter().map(|p| p.0), SPACING * delta)
+        .into_iter()
+        .map(|k| placed[k])
+        .collect()
 }
 
 /// The face and deviation of the refit point nearest to `x` within `OTHER_FACE_RADIUS` whose
@@ -215,14 +218,6 @@ impl Wedge {
         let n_eff = sw * sw / sw2.max(f32::MIN_POSITIVE);
         mean <= TEST_TOLERANCE * delta + TEST_Z * deviation / n_eff.sqrt()
     }
-}
-
-/// The first point in each cube of side `spacing` (input units), in the order given.
-fn thin(points: impl Iterator<Item = (Vec3, Vec3, f32)>, spacing: f32) -> Vec<(Vec3, Vec3, f32)> {
-    let mut seen = HashSet::new();
-    points
-        .filter(|(p, _, _)| seen.insert((*p / spacing).floor().as_ivec3().to_array()))
-        .collect()
 }
 
 #[cfg(test)]
@@ -322,15 +317,5 @@ mod tests {
             "{} edge points on a fillet ({sharp} on the sharp edge)",
             pts.len()
         );
-    }
-
-    #[test]
-    fn thinning_keeps_one_point_per_cube() {
-        let pts: Vec<(Vec3, Vec3, f32)> = (0..100)
-            .map(|k| (Vec3::new(0.005 + k as f32 * 0.01, 0.0, 0.0), Vec3::Z, 1.0))
-            .collect();
-        let kept = thin(pts.into_iter(), 0.1);
-        assert_eq!(kept.len(), 10);
-        assert_eq!(kept[1].0, Vec3::new(0.105, 0.0, 0.0));
     }
 }

@@ -597,7 +597,8 @@ pub fn smooth_pass(
     step: &str,
 ) -> Vec<(Vec3, Vec3, bool)> {
     if params.method == Method::Sheets {
-        return sheets_pass(f, params, progress, step);
+        let out = sheets_pass(f, params, progress, step);
+        return out.into_iter().map(|(p, n, s, _)| (p, n, s)).collect();
     }
     let surface = f.surface();
     progress.map_indexed(f.positions.len(), step, |i| {
@@ -623,21 +624,8 @@ pub fn smooth_pass(
 }
 
 /// One pass of [`Method::Sheets`]: each point moves onto the nearest sheet of its neighbourhood;
-/// `sided` when it had more than one.
+/// `sided` when it had more than one, and its crease (for edge points).
 fn sheets_pass(
-    f: &Field,
-    params: &Params,
-    progress: &Progress,
-    step: &str,
-) -> Vec<(Vec3, Vec3, bool)> {
-    sheets_pass_with_creases(f, params, progress, step)
-        .into_iter()
-        .map(|(p, n, sided, _)| (p, n, sided))
-        .collect()
-}
-
-/// [`sheets_pass`] that also returns each point's crease (for edge points).
-fn sheets_pass_with_creases(
     f: &Field,
     params: &Params,
     progress: &Progress,
@@ -755,25 +743,18 @@ fn smooth_ordered(
             };
             let f = Field::new(&pos, &nrm, sharpness, tree, delta);
             let step = format!("smooth {}/{total}", it + 1);
-            if params.method == Method::Sheets {
-                let out = sheets_pass_with_creases(&f, params, progress, &step);
-                if progress.is_cancelled() {
-                    break;
-                }
-                for (i, o) in out.into_iter().enumerate() {
-                    if !stuck[i] {
-                        (pos[i], nrm[i], sided[i], creases[i]) = o;
-                    }
-                }
-                continue;
-            }
-            let out = smooth_pass(&f, params, barriers.as_ref(), progress, &step);
+            let out = if params.method == Method::Sheets {
+                sheets_pass(&f, params, progress, &step)
+            } else {
+                let out = smooth_pass(&f, params, barriers.as_ref(), progress, &step);
+                out.into_iter().map(|(p, n, s)| (p, n, s, None)).collect()
+            };
             if progress.is_cancelled() {
                 break;
             }
-            for (i, o) in out.iter().enumerate() {
+            for (i, o) in out.into_iter().enumerate() {
                 if !stuck[i] {
-                    (pos[i], nrm[i], sided[i]) = *o;
+                    (pos[i], nrm[i], sided[i], creases[i]) = o;
                 }
             }
         }
