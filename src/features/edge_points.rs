@@ -15,7 +15,7 @@ use crate::local::representation::Cloud;
 /// 2δ apart (δ is the mean nearest-neighbour distance), so at 1.5δ stretches of an edge had no
 /// point near enough: on the val split, 1.5δ / 3δ / 4δ / 6δ covered 68% / 86% / 90% / 90% of
 /// the clean curves' length (docs/results.md).
-pub const BAND: f32 = 4.0;
+const BAND: f32 = 4.0;
 
 /// Farthest a clone may travel from its point, in δ.
 const TRAVEL: f32 = 4.0;
@@ -147,7 +147,7 @@ fn other_face(v: &Inputs, x: Vec3, normal: Vec3, nbrs: &mut Vec<u32>) -> Option<
 /// The point nearest to `p` where the surfaces of faces `a` and `b` meet, found from their
 /// tangent planes by alternating projection; `None` when the planes are within `min_angle_cos`
 /// of parallel on the way.
-pub fn crease(a: &Jet, b: &Jet, p: Vec3, min_angle_cos: f32) -> Option<Vec3> {
+fn crease(a: &Jet, b: &Jet, p: Vec3, min_angle_cos: f32) -> Option<Vec3> {
     let mut x = p;
     for _ in 0..CREASE_STEPS {
         let ((fa, na), (fb, nb)) = (a.under(x), b.under(x));
