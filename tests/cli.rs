@@ -1095,6 +1095,9 @@ fn eval_upsample_scores_the_model_and_the_baseline_and_dataset_upsample_writes_p
     for row in rows {
         assert_eq!(row["points"].as_u64(), Some(4 * 512));
         assert!(row["cd"].as_f64().unwrap() > 0.0 && row["p2f"].as_f64().unwrap() >= 0.0);
+        let halves = row["cd_to_truth"].as_f64().unwrap() + row["cd_from_truth"].as_f64().unwrap();
+        assert!((halves - row["cd"].as_f64().unwrap()).abs() < 1e-9, "{row}");
+        assert!(row["cd_shared"].as_f64().unwrap() > 0.0, "{row}");
     }
     // The jet baseline and the sampling floor: a fresh sample lies on the mesh; jets of chords
     // of the sphere land near it too, closer than the chords (B0) do.

@@ -84,6 +84,11 @@ struct Row {
     cd: f64,
     hd: f64,
     p2f: f64,
+    /// CD's prediction→truth and truth→prediction halves.
+    cd_to_truth: f64,
+    cd_from_truth: f64,
+    /// CD with the prediction normalised by the truth's centre and scale.
+    cd_shared: f64,
     points: usize,
     seconds: f64,
 }
@@ -220,14 +225,17 @@ pub fn run(a: Args, progress: &Progress) -> Result<(), CliError> {
                     let cloud = PointCloud::from_positions(pred.clone());
                     super::args::write_plain(&out, &cloud, false)?;
                 }
-                let PuScore { cd, hd, p2f } = upsample_eval::score(&pred, &truth, &index);
+                let sc: PuScore = upsample_eval::score(&pred, &truth, &index);
                 rows.push(Row {
                     mesh: name.clone(),
                     method: mname.clone(),
                     factor,
-                    cd: cd * 1e3,
-                    hd: hd * 1e3,
-                    p2f: p2f * 1e3,
+                    cd: sc.cd * 1e3,
+                    hd: sc.hd * 1e3,
+                    p2f: sc.p2f * 1e3,
+                    cd_to_truth: sc.cd_to_truth * 1e3,
+                    cd_from_truth: sc.cd_from_truth * 1e3,
+                    cd_shared: sc.cd_shared * 1e3,
                     points: pred.len(),
                     seconds,
                 });
@@ -235,8 +243,10 @@ pub fn run(a: Args, progress: &Progress) -> Result<(), CliError> {
         }
         progress.report("eval-upsample", (fi + 1) as f32 / files.len() as f32);
     }
-    println!("| factor | method | CD ×10⁻³ | HD ×10⁻³ | P2F ×10⁻³ | s per mesh | meshes |");
-    println!("|---|---|---|---|---|---|---|");
+    println!(
+        "| factor | method | CD ×10⁻³ | HD ×10⁻³ | P2F ×10⁻³ | CD in truth's frame | s per mesh | meshes |"
+    );
+    println!("|---|---|---|---|---|---|---|---|");
     for &factor in &a.factor {
         for mname in &names {
             let sel: Vec<&Row> = rows
@@ -246,10 +256,11 @@ pub fn run(a: Args, progress: &Progress) -> Result<(), CliError> {
             let n = sel.len().max(1) as f64;
             let mean = |f: &dyn Fn(&Row) -> f64| sel.iter().map(|r| f(r)).sum::<f64>() / n;
             println!(
-                "| {factor}× | {mname} | {:.3} | {:.3} | {:.3} | {:.2} | {} |",
+                "| {factor}× | {mname} | {:.3} | {:.3} | {:.3} | {:.3} | {:.2} | {} |",
                 mean(&|r| r.cd),
                 mean(&|r| r.hd),
                 mean(&|r| r.p2f),
+                mean(&|r| r.cd_shared),
                 mean(&|r| r.seconds),
                 sel.len()
             );

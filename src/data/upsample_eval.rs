@@ -19,6 +19,14 @@ pub struct PuScore {
     pub hd: f64,
     /// Mean distance of the predicted points to the mesh.
     pub p2f: f64,
+    /// The prediction→truth half of `cd`.
+    pub cd_to_truth: f64,
+    /// The truth→prediction half of `cd` (large where the prediction leaves holes).
+    pub cd_from_truth: f64,
+    /// CD with the prediction moved and scaled by the truth's centre and scale instead of its
+    /// own: the part of `cd` that the prediction's spread over the surface decides, without
+    /// what its own centre and farthest point add through the re-normalisation.
+    pub cd_shared: f64,
 }
 
 /// Centre (the vertex mean) and scale (the largest vertex distance from it) of the mesh.
@@ -57,9 +65,14 @@ fn squared_nearest(a: &[Vec3], b: &KdTree) -> Vec<f64> {
 /// against `mesh`.
 pub fn score(pred: &[Vec3], truth: &[Vec3], mesh: &MeshIndex) -> PuScore {
     let (p, t) = (unit_sphere(pred), unit_sphere(truth));
-    let pt = squared_nearest(&p, &KdTree::new(&t));
+    let truth_tree = KdTree::new(&t);
+    let pt = squared_nearest(&p, &truth_tree);
     let tp = squared_nearest(&t, &KdTree::new(&p));
     let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+    let (c, r) = sphere_of(truth);
+    let shared: Vec<Vec3> = pred.iter().map(|q| (*q - c) / r).collect();
+    let cd_shared = mean(&squared_nearest(&shared, &truth_tree))
+        + mean(&squared_nearest(&t, &KdTree::new(&shared)));
     let max = |v: &[f64]| v.iter().copied().fold(0.0, f64::max);
     let p2f: Vec<f64> = pred
         .par_iter()
@@ -69,6 +82,9 @@ pub fn score(pred: &[Vec3], truth: &[Vec3], mesh: &MeshIndex) -> PuScore {
         cd: mean(&pt) + mean(&tp),
         hd: max(&pt) + max(&tp),
         p2f: mean(&p2f),
+        cd_to_truth: mean(&pt),
+        cd_from_truth: mean(&tp),
+        cd_shared,
     }
 }
 
@@ -220,6 +236,24 @@ mod tests {
         assert!((a.cd - b.cd).abs() < 0.05 * a.cd, "{a:?} {b:?}");
         assert!(a.p2f < 0.002 && (b.p2f - 0.02).abs() < 0.003, "{a:?} {b:?}");
         assert!(a.hd >= a.cd);
+        assert!((a.cd_to_truth + a.cd_from_truth - a.cd).abs() < 1e-12);
+        assert!((a.cd_shared - a.cd).abs() < 0.05 * a.cd, "{a:?}");
+    }
+
+    #[test]
+    fn one_stray_point_moves_cd_through_the_normalisation_and_cd_shared_shows_it() {
+        let mesh = unit_mesh(&shapes::icosphere(1.0, 5));
+        let idx = MeshIndex::new(mesh.clone()).unwrap();
+        let truth = sample_poisson(&mesh, 4000, 1).positions;
+        let mut pred = sample_poisson(&mesh, 4000, 2).positions;
+        let clean = score(&pred, &truth, &idx);
+        // A point 10% beyond the surface scales the whole prediction down by 1/1.1 when it is
+        // re-normalised: every point then misses the truth, though only one is off.
+        pred.push(Vec3::new(0.0, 0.0, 1.1));
+        let s = score(&pred, &truth, &idx);
+        assert!(s.cd > 3.0 * clean.cd, "{clean:?} {s:?}");
+        assert!(s.cd_shared < 1.1 * clean.cd_shared, "{clean:?} {s:?}");
+        assert!(s.cd_to_truth > s.cd_from_truth * 0.5);
     }
 
     #[test]
