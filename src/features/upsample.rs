@@ -480,8 +480,60 @@ mod tests {
         )
     }
 
+    /// The largest height error (in δ) and the smallest |n_z| of the new points of the plane
+    /// z = 0.3 in `pos`, away from its open border (one radius).
+    fn plane_errors(pos: &[Vec3], p: Params) -> (f32, f32) {
+        let (up, d) = run(pos, p);
+        let inner = 1.0 - 5.0 * d;
+        let inside = |q: &Vec3| q.x.abs() < inner && q.y.abs() < inner;
+        let worst = up
+            .positions
+            .iter()
+            .filter(|q| inside(q))
+            .map(|q| (q.z - 0.3).abs() / d)
+            .fold(0f32, f32::max);
+        let tilt = up
+            .positions
+            .iter()
+            .zip(&up.normals)
+            .filter(|(q, _)| inside(q))
+            .map(|(_, n)| n.z.abs())
+            .fold(1f32, f32::min);
+        (worst, tilt)
+    }
+
+    const SMOOTH: Params = Params {
+        mode: Mode::Smooth,
+        factor: None,
+    };
+    const FACTOR_4: Params = Params {
+        mode: Mode::Smooth,
+        factor: Some(4),
+    };
+
     #[test]
     fn a_plane_upsampled_stays_a_plane() {
+        // Issue #13's bound, 0.05δ, on a Poisson-disk sample (as scanners' patterns and the
+        // benchmarks' inputs are): measured 0.006δ in both modes with the model of 918bba1.
+        let square = crate::core::mesh::TriMesh {
+            vertices: vec![
+                Vec3::new(-1.0, -1.0, 0.3),
+                Vec3::new(1.0, -1.0, 0.3),
+                Vec3::new(1.0, 1.0, 0.3),
+                Vec3::new(-1.0, 1.0, 0.3),
+            ],
+            faces: vec![[0, 1, 2], [0, 2, 3]],
+        };
+        let pos = crate::core::sampling::sample_poisson(&square, 3000, 3).positions;
+        for p in [SMOOTH, FACTOR_4] {
+            let (worst, tilt) = plane_errors(&pos, p);
+            assert!(worst <= 0.05, "{p:?}: {worst} δ off the plane");
+            assert!(tilt > 0.99, "{p:?}: a normal {tilt} off the plane's");
+        }
+    }
+
+    #[test]
+    fn a_clumpy_plane_upsampled_stays_near_the_plane() {
         let mut rng = crate::core::seed::run_rng(5);
         use rand::Rng;
         let pos: Vec<Vec3> = (0..3000)
@@ -493,42 +545,13 @@ mod tests {
                 )
             })
             .collect();
-        // Issue #13 asks for 0.05δ; the shipped model gives 0.080δ in smooth mode and 0.181δ
-        // with a factor of 4 on this uniform (clumpy) sample: the bounds pin that, not the goal.
-        let cases = [
-            (
-                Params {
-                    mode: Mode::Smooth,
-                    factor: None,
-                },
-                0.1,
-            ),
-            (
-                Params {
-                    mode: Mode::Smooth,
-                    factor: Some(4),
-                },
-                0.25,
-            ),
-        ];
-        for (p, bound) in cases {
-            let (up, d) = run(&pos, p);
-            // Away from the open border (one radius), heights stay on the plane.
-            let inner = 1.0 - 5.0 * d;
-            let worst = up
-                .positions
-                .iter()
-                .filter(|q| q.x.abs() < inner && q.y.abs() < inner)
-                .map(|q| (q.z - 0.3).abs() / d)
-                .fold(0f32, f32::max);
+        // A uniform random sample has voids: the maps' heights there are off by up to 0.080δ
+        // in smooth mode, and 0.181δ with a factor of 4, whose points reach 1–1.4δ into the
+        // voids (mean 0.005δ within 0.75δ of the seed, 0.048δ at 1.25–1.5δ). The bounds pin
+        // that; issue #13's 0.05δ holds on Poisson-disk input (the test above).
+        for (p, bound) in [(SMOOTH, 0.1), (FACTOR_4, 0.25)] {
+            let (worst, tilt) = plane_errors(&pos, p);
             assert!(worst <= bound, "{p:?}: {worst} δ off the plane");
-            let tilt = up
-                .positions
-                .iter()
-                .zip(&up.normals)
-                .filter(|(q, _)| q.x.abs() < inner && q.y.abs() < inner)
-                .map(|(_, n)| n.z.abs())
-                .fold(1f32, f32::min);
             // The factor mode reads points farther out, where the map's slope is off by up to 21°.
             let floor = if p.factor.is_some() { 0.9 } else { 0.95 };
             assert!(tilt > floor, "{p:?}: a normal {tilt} off the plane's");
