@@ -1,6 +1,6 @@
 """Train the super-resolution image network (thesis §5.2): sparse heightmap in, dense heightmap
 of the surface out, in the same tangent frame. A compact U-Net regressor (the thesis's pix2pix
-generator with its widths shrunk and without the adversarial term), trained with a masked L1
+generator with its widths shrunk; `--adversarial W` adds its PatchGAN term, off by default), trained with a masked L1
 loss weighted toward the middle of the map (only the middle is read off) plus an L1 loss on the
 map's slopes (the new points' normals come from them). Exports ONNX, golden input/output
 files and a models/manifest.json entry.
@@ -57,6 +57,24 @@ class UNet(nn.Module):
         return self.out(y) + 1.0
 
 
+class PatchGAN(nn.Module):
+    """The thesis's pix2pix discriminator, shrunk: the sparse map and a dense map (both masked to
+    where the truth has a surface) in, a logit per overlapping patch out (three stride-2 4x4
+    convolutions, then one more: on 32x32 maps each logit sees about 34 pixels)."""
+
+    def __init__(self, width=16):
+        super().__init__()
+        c = [width, width * 2, width * 4]
+        self.net = nn.Sequential(
+            nn.Conv2d(2, c[0], 4, stride=2, padding=1), nn.LeakyReLU(0.2),
+            nn.Conv2d(c[0], c[1], 4, stride=2, padding=1, bias=False), nn.BatchNorm2d(c[1]), nn.LeakyReLU(0.2),
+            nn.Conv2d(c[1], c[2], 4, stride=1, padding=1, bias=False), nn.BatchNorm2d(c[2]), nn.LeakyReLU(0.2),
+            nn.Conv2d(c[2], 1, 4, stride=1, padding=1))
+
+    def forward(self, sparse, dense):
+        return self.net(torch.cat([sparse, dense], dim=1))
+
+
 def sha256(path):
     with open(path, "rb") as f:
         return hashlib.sha256(f.read()).hexdigest()
@@ -108,6 +126,9 @@ def main():
     ap.add_argument("--width", type=int, default=16)
     ap.add_argument("--depth", type=int, default=3)
     ap.add_argument("--slope-weight", type=float, default=0.1)
+    ap.add_argument("--adversarial", type=float, default=0.0,
+                    help="weight of a PatchGAN term against the L1 (pix2pix uses 1 against 10 x L1: 0.1); "
+                         "0 trains the plain regressor")
     ap.add_argument("--rows-per-epoch", type=int, default=0, help="default: all training rows")
     ap.add_argument("--val-source", action="append", default=[],
                     help="hold out every row of this mesh (file name) for validation; repeatable")
@@ -148,6 +169,12 @@ def main():
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=a.lr, total_steps=steps)
     w = centre_weight(k).to(dev)
     gen = torch.Generator().manual_seed(a.seed)
+    disc = d_opt = None
+    if a.adversarial > 0:
+        disc = PatchGAN(a.width).to(dev)
+        d_opt = torch.optim.Adam(disc.parameters(), lr=2e-4, betas=(0.5, 0.999))
+        logging.info("PatchGAN width %d: %d parameters, adversarial weight %g", a.width,
+                     sum(p.numel() for p in disc.parameters()), a.adversarial)
     logging.info("U-Net width %d depth %d: %d parameters; %d steps of %d", a.width, a.depth, params, steps, a.batch)
 
     def evaluate():
@@ -179,7 +206,19 @@ def main():
             yb = torch.from_numpy(np.ascontiguousarray(y[idx]))
             xb, yb = augment(xb, yb, gen)
             xb, yb = xb.to(dev), yb.to(dev)
-            loss, _, _ = losses(net(xb), yb, w, a.slope_weight)
+            pred = net(xb)
+            loss, _, _ = losses(pred, yb, w, a.slope_weight)
+            if disc is not None:
+                # Both maps masked to the truth's surface: the rays' misses are not a surface.
+                valid = (yb > 0).to(pred.dtype)
+                bce = nn.functional.binary_cross_entropy_with_logits
+                real, fake = disc(xb, yb * valid), disc(xb, pred.detach() * valid)
+                d_loss = 0.5 * (bce(real, torch.ones_like(real)) + bce(fake, torch.zeros_like(fake)))
+                d_opt.zero_grad()
+                d_loss.backward()
+                d_opt.step()
+                g_fake = disc(xb, pred * valid)
+                loss = loss + a.adversarial * bce(g_fake, torch.ones_like(g_fake))
             opt.zero_grad()
             loss.backward()
             opt.step()
@@ -236,6 +275,7 @@ def main():
         "width": a.width,
         "depth": a.depth,
         "slope_weight": a.slope_weight,
+        "adversarial": a.adversarial,
         "best_epoch": best[2],
         "val_sources": a.val_source,
         "golden": {"input": a.name + ".golden.in.npy", "output": a.name + ".golden.out.npy"},
