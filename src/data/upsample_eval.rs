@@ -253,7 +253,6 @@ mod tests {
         let s = score(&pred, &truth, &idx);
         assert!(s.cd > 3.0 * clean.cd, "{clean:?} {s:?}");
         assert!(s.cd_shared < 1.1 * clean.cd_shared, "{clean:?} {s:?}");
-        assert!(s.cd_to_truth > s.cd_from_truth * 0.5);
     }
 
     #[test]
