@@ -1,8 +1,8 @@
 """Train the super-resolution image network (thesis §5.2): sparse heightmap in, dense heightmap
 of the surface out, in the same tangent frame. A compact U-Net regressor (the thesis's pix2pix
-generator with its widths shrunk; `--adversarial W` adds its PatchGAN term, off by default), trained with a masked L1
-loss weighted toward the middle of the map (only the middle is read off) plus an L1 loss on the
-map's slopes (the new points' normals come from them). Exports ONNX, golden input/output
+generator with its widths shrunk; `--adversarial W` adds its PatchGAN term, off by default),
+trained with a masked L1 loss weighted toward the middle of the map (only the middle is read
+off) plus an L1 loss on the map's slopes (the new points' normals come from them). Exports ONNX, golden input/output
 files and a models/manifest.json entry.
 
     python training/train_upsample.py --data DIR [--epochs 8] [--seed 0] [--device cpu|cuda]
@@ -59,8 +59,8 @@ class UNet(nn.Module):
 
 class PatchGAN(nn.Module):
     """The thesis's pix2pix discriminator, shrunk: the sparse map and a dense map (both masked to
-    where the truth has a surface) in, a logit per overlapping patch out (three stride-2 4x4
-    convolutions, then one more: on 32x32 maps each logit sees about 34 pixels)."""
+    where the truth has a surface) in, a logit per overlapping patch out (4x4 convolutions, two
+    at stride 2 and two at stride 1: each logit's receptive field is 34 pixels wide)."""
 
     def __init__(self, width=16):
         super().__init__()
@@ -172,6 +172,7 @@ def main():
     disc = d_opt = None
     if a.adversarial > 0:
         disc = PatchGAN(a.width).to(dev)
+        bce = F.binary_cross_entropy_with_logits
         d_opt = torch.optim.Adam(disc.parameters(), lr=2e-4, betas=(0.5, 0.999))
         logging.info("PatchGAN width %d: %d parameters, adversarial weight %g", a.width,
                      sum(p.numel() for p in disc.parameters()), a.adversarial)
@@ -211,7 +212,6 @@ def main():
             if disc is not None:
                 # Both maps masked to the truth's surface: the rays' misses are not a surface.
                 valid = (yb > 0).to(pred.dtype)
-                bce = nn.functional.binary_cross_entropy_with_logits
                 real, fake = disc(xb, yb * valid), disc(xb, pred.detach() * valid)
                 d_loss = 0.5 * (bce(real, torch.ones_like(real)) + bce(fake, torch.zeros_like(fake)))
                 d_opt.zero_grad()

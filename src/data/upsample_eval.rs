@@ -64,13 +64,14 @@ fn squared_nearest(a: &[Vec3], b: &KdTree) -> Vec<f64> {
 /// CD and HD of `pred` against `truth` (each re-normalised first) and P2F of `pred` (as given)
 /// against `mesh`.
 pub fn score(pred: &[Vec3], truth: &[Vec3], mesh: &MeshIndex) -> PuScore {
-    let (p, t) = (unit_sphere(pred), unit_sphere(truth));
+    let (c, r) = sphere_of(truth);
+    let in_truth_frame = |v: &[Vec3]| -> Vec<Vec3> { v.iter().map(|q| (*q - c) / r).collect() };
+    let (p, t) = (unit_sphere(pred), in_truth_frame(truth));
     let truth_tree = KdTree::new(&t);
     let pt = squared_nearest(&p, &truth_tree);
     let tp = squared_nearest(&t, &KdTree::new(&p));
     let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
-    let (c, r) = sphere_of(truth);
-    let shared: Vec<Vec3> = pred.iter().map(|q| (*q - c) / r).collect();
+    let shared = in_truth_frame(pred);
     let cd_shared = mean(&squared_nearest(&shared, &truth_tree))
         + mean(&squared_nearest(&t, &KdTree::new(&shared)));
     let max = |v: &[f64]| v.iter().copied().fold(0.0, f64::max);
