@@ -80,6 +80,43 @@ pub fn delta(positions: &[Vec3], tree: &KdTree) -> f32 {
     *m
 }
 
+/// Per vertex of a graph of `n` vertices and `edges`, the label of its connected component
+/// (the index of one of its vertices).
+pub fn components(n: usize, edges: impl IntoIterator<Item = [u32; 2]>) -> Vec<u32> {
+    let mut parent: Vec<u32> = (0..n as u32).collect();
+    fn find(p: &mut [u32], mut x: u32) -> u32 {
+        while p[x as usize] != x {
+            p[x as usize] = p[p[x as usize] as usize];
+            x = p[x as usize];
+        }
+        x
+    }
+    for [a, b] in edges {
+        let (ra, rb) = (find(&mut parent, a), find(&mut parent, b));
+        if ra != rb {
+            parent[ra as usize] = rb;
+        }
+    }
+    (0..n as u32).map(|v| find(&mut parent, v)).collect()
+}
+
+/// Per point, the label of its cluster: points within `link` (input units) of each other are
+/// in one cluster, and so, transitively, are their clusters.
+pub fn clusters(positions: &[Vec3], link: f32) -> Vec<u32> {
+    let tree = KdTree::new(positions);
+    let edges: Vec<[u32; 2]> = positions
+        .par_iter()
+        .enumerate()
+        .flat_map_iter(|(a, &p)| {
+            tree.within(p, link)
+                .into_iter()
+                .filter(move |&b| (b as usize) > a)
+                .map(move |b| [a as u32, b])
+        })
+        .collect();
+    components(positions.len(), edges)
+}
+
 /// Indices of the first of `positions` in each axis-aligned cube of side `side` (input units),
 /// in the order given: a thinning to about one point per cube.
 pub fn first_per_cube(positions: impl Iterator<Item = Vec3>, side: f32) -> Vec<usize> {
@@ -125,6 +162,25 @@ pub fn spatial_order(positions: &[Vec3]) -> Vec<u32> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn clusters_join_points_through_chains_of_near_neighbours_only() {
+        // Two chains of points 0.4 apart along x, 3 apart in y, and a lone point.
+        let mut pts: Vec<Vec3> = (0..10)
+            .map(|k| Vec3::new(k as f32 * 0.4, 0.0, 0.0))
+            .collect();
+        pts.extend((0..10).map(|k| Vec3::new(k as f32 * 0.4, 3.0, 0.0)));
+        pts.push(Vec3::new(10.0, 10.0, 10.0));
+        let label = clusters(&pts, 0.5);
+        assert!(label[..10].iter().all(|&l| l == label[0]));
+        assert!(label[10..20].iter().all(|&l| l == label[10]));
+        assert_ne!(label[0], label[10]);
+        assert!(label[..20].iter().all(|&l| l != label[20]));
+        // With a link longer than the gap, all but the lone point join.
+        let label = clusters(&pts, 3.5);
+        assert!(label[..20].iter().all(|&l| l == label[0]));
+        assert_ne!(label[0], label[20]);
+    }
 
     #[test]
     fn the_spatial_order_is_a_permutation_that_keeps_neighbours_close() {

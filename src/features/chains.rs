@@ -100,21 +100,7 @@ pub fn link(points: &[Vec3], normals: &[Vec3], delta: f32) -> EdgeGraph {
 
 /// Per vertex, whether its connected component has at least `MIN_VERTICES` vertices.
 fn large_components(n: usize, edges: &[[u32; 2]]) -> Vec<bool> {
-    let mut parent: Vec<u32> = (0..n as u32).collect();
-    fn find(p: &mut [u32], mut x: u32) -> u32 {
-        while p[x as usize] != x {
-            p[x as usize] = p[p[x as usize] as usize];
-            x = p[x as usize];
-        }
-        x
-    }
-    for &[a, b] in edges {
-        let (ra, rb) = (find(&mut parent, a), find(&mut parent, b));
-        if ra != rb {
-            parent[ra as usize] = rb;
-        }
-    }
-    let roots: Vec<u32> = (0..n as u32).map(|v| find(&mut parent, v)).collect();
+    let roots = spatial::components(n, edges.iter().copied());
     let mut size = vec![0usize; n];
     for &r in &roots {
         size[r as usize] += 1;

@@ -1,12 +1,14 @@
 //! Edge points of the sheets method: a clone of each point near a crease goes to where its
 //! face's surface meets the other face's, and is kept only where the input samples around that
-//! spot fit the two faces; clones are then thinned to one per small cube.
+//! spot fit the two faces, and around the stretch of crease it lies on too; clones are thinned
+//! to one per small cube, and runs too short for an edge are dropped.
 
 use glam::Vec3;
+use rayon::prelude::*;
 
 use crate::core::kernel::exp_neg;
 use crate::core::progress::Progress;
-use crate::core::spatial;
+use crate::core::spatial::{self, KdTree};
 use crate::features::refit::Refit;
 use crate::features::sheets::{self, Jet, Sheet, SheetScratch};
 use crate::local::representation::Cloud;
@@ -34,6 +36,20 @@ const TEST_RADIUS: f32 = 2.5;
 /// much on average, in δ, plus `TEST_Z` standard errors of the faces' noise: more, and they
 /// round the corner off (a fillet, whose tangent planes meet off the surface).
 const TEST_TOLERANCE: f32 = 0.05;
+
+/// Clones within this, in δ, are a stretch of crease read together by the pooled test.
+const POOL_RADIUS: f32 = 8.0;
+
+/// The pooled test's tolerance, in δ: over a stretch the noise averages out, and a clean
+/// fillet's samples sit inside by a few hundredths of δ even where each clone's test passed.
+const POOL_TOLERANCE: f32 = 0.01;
+
+/// Edge points within this of each other, in δ, are one run. Kept clones are up to about 2δ
+/// apart along an edge (a 2δ link split the val parts' edges into short runs).
+const RUN_LINK: f32 = 3.0;
+
+/// Runs spanning less than this, in δ, are dropped.
+const MIN_RUN: f32 = 6.0;
 
 /// Standard errors of the mean the test allows.
 const TEST_Z: f32 = 2.0;
@@ -93,14 +109,23 @@ pub struct Inputs<'a> {
     pub faces: &'a [Option<Refit>],
 }
 
+/// A clone where two faces meet, before the tests that keep it.
+struct Candidate {
+    wedge: Wedge,
+    /// The own face's normal.
+    normal: Vec3,
+    /// Whether the input samples within `TEST_RADIUS` fit the wedge.
+    fits: bool,
+}
+
 /// Edge points: position, normal (the point's own face's) and sharpness 1. For each point with
 /// a crease, the nearest point where the two faces' surfaces meet (the refit faces where there
-/// are, else the sheets' tangent planes), kept when it lies within `TRAVEL` and passes the
-/// wedge test.
+/// are, else the sheets' tangent planes), kept when it lies within `TRAVEL`, passes the
+/// wedge test, and the stretch of crease within `POOL_RADIUS` passes it too.
 pub fn place(v: &Inputs, crease_cos: f32, progress: &Progress) -> Vec<(Vec3, Vec3, f32)> {
     let c = v.smoothed;
     let delta = c.delta;
-    let out = progress.map_indexed(c.positions.len(), "place edges", |i| {
+    let found = progress.map_indexed(c.positions.len(), "place edges", |i| {
         let k = v.creases[i]?;
         thread_local!(static S: std::cell::RefCell<Vec<u32>> = const { std::cell::RefCell::new(Vec::new()) });
         S.with(|nbrs| {
@@ -115,20 +140,98 @@ pub fn place(v: &Inputs, crease_cos: f32, progress: &Progress) -> Vec<(Vec3, Vec
             let other_face = other_face(v, x0, other.normal, nbrs)
                 .unwrap_or((Jet::plane(other.foot, other.normal), f32::NAN));
             let x = crease(&own_face.0, &other_face.0, x0, crease_cos)?;
-            let wedge = Wedge {
-                faces: [own_face.0, other_face.0],
-                deviation: own_face.1.max(other_face.1),
-                sides: k.sides,
-            };
-            (x.distance(p) <= TRAVEL * delta && wedge.fits(v.input, x, nbrs))
-                .then_some((x, own.normal, 1.0))
+            if x.distance(p) > TRAVEL * delta {
+                return None;
+            }
+            let wedge = Wedge::new(
+                [own_face.0, other_face.0],
+                own_face.1.max(other_face.1),
+                k.sides,
+                x,
+            );
+            let fits = wedge.test(v.input, nbrs).fits(delta, TEST_TOLERANCE);
+            Some(Candidate {
+                wedge,
+                normal: own.normal,
+                fits,
+            })
         })
     });
-    let placed: Vec<(Vec3, Vec3, f32)> = out.into_iter().flatten().collect();
-    spatial::first_per_cube(placed.iter().map(|p| p.0), SPACING * delta)
+    let found: Vec<Candidate> = found.into_iter().flatten().collect();
+    // Every stretch of crease is read once per cube, whether its clones fit or not: the pooled
+    // test asks whether the stretch is sharp, and a fillet's clones that failed say it is not.
+    let pool: Vec<&Wedge> =
+        spatial::first_per_cube(found.iter().map(|k| k.wedge.x), SPACING * delta)
+            .into_iter()
+            .map(|k| &found[k].wedge)
+            .collect();
+    let pool_tree = KdTree::new(&pool.iter().map(|w| w.x).collect::<Vec<_>>());
+    let fitting: Vec<&Candidate> = found.iter().filter(|k| k.fits).collect();
+    let kept = spatial::first_per_cube(fitting.iter().map(|k| k.wedge.x), SPACING * delta);
+    let placed: Vec<(Vec3, Vec3, f32)> = kept
+        .into_par_iter()
+        .map_init(
+            || (Vec::new(), Vec::new()),
+            |(near, nbrs), k| {
+                let k = fitting[k];
+                pool_tree.within_into(k.wedge.x, POOL_RADIUS * delta, near);
+                pooled_test(v.input, k.wedge.x, &pool, near, nbrs)
+                    .fits(delta, POOL_TOLERANCE)
+                    .then_some((k.wedge.x, k.normal, 1.0))
+            },
+        )
+        .flatten()
+        .collect();
+    long_runs(placed, delta)
+}
+
+/// The edge points whose run (points within `RUN_LINK` of each other) spans at least
+/// `MIN_RUN` along some axis: a few clones on a fillet that passed their tests are a short
+/// run, and a real edge is a long one.
+fn long_runs(placed: Vec<(Vec3, Vec3, f32)>, delta: f32) -> Vec<(Vec3, Vec3, f32)> {
+    let pos: Vec<Vec3> = placed.iter().map(|p| p.0).collect();
+    let label = spatial::clusters(&pos, RUN_LINK * delta);
+    let mut lo = vec![Vec3::INFINITY; pos.len()];
+    let mut hi = vec![Vec3::NEG_INFINITY; pos.len()];
+    for (&l, &p) in label.iter().zip(&pos) {
+        lo[l as usize] = lo[l as usize].min(p);
+        hi[l as usize] = hi[l as usize].max(p);
+    }
+    let min_run = MIN_RUN * delta;
+    placed
         .into_iter()
-        .map(|k| placed[k])
+        .zip(label)
+        .filter(|(_, l)| (hi[*l as usize] - lo[*l as usize]).max_element() >= min_run)
+        .map(|(p, _)| p)
         .collect()
+}
+
+/// The wedge test over a stretch of crease: each input sample within `TEST_RADIUS` of one of
+/// the clones `pool[near]` (those within `POOL_RADIUS` of `x`) is read once, against the
+/// nearest of them.
+fn pooled_test(input: &Cloud, x: Vec3, pool: &[&Wedge], near: &[u32], nbrs: &mut Vec<u32>) -> Stat {
+    let radius = TEST_RADIUS * input.delta;
+    input
+        .tree
+        .within_into(x, POOL_RADIUS * input.delta + radius, nbrs);
+    let mut acc = Stat::default();
+    for &j in nbrs.iter() {
+        let q = input.positions[j as usize];
+        let nearest = near
+            .iter()
+            .map(|&w| (pool[w as usize].x.distance_squared(q), w))
+            .min_by(|a, b| a.0.total_cmp(&b.0));
+        if let Some((d2, w)) = nearest.filter(|(d2, _)| *d2 <= radius * radius) {
+            acc.add(pool[w as usize].height(q), d2, radius);
+        }
+    }
+    // The faces' noise: the mean of the clones' known deviations.
+    let (sum, n) = near
+        .iter()
+        .map(|&w| pool[w as usize].deviation)
+        .filter(|d| d.is_finite())
+        .fold((0.0, 0u32), |(s, n), d| (s + d, n + 1));
+    acc.finish((n > 0).then(|| sum / n as f32))
 }
 
 /// The face and deviation of the refit point nearest to `x` within `OTHER_FACE_RADIUS` whose
@@ -156,24 +259,24 @@ fn crease(a: &Jet, b: &Jet, p: Vec3, min_angle_cos: f32) -> Option<Vec3> {
     x.is_finite().then_some(x)
 }
 
-/// Two faces meeting at a crease, each kept on its side of the other.
+/// Two faces meeting at a crease point, each kept on its side of the other.
 struct Wedge {
     faces: [Jet; 2],
     /// The larger of the faces' residual deviations (input units); NaN when neither is known.
     deviation: f32,
-    /// `sides[k]`: the side (±1) of the other face's surface that face k lies on.
-    sides: [f32; 2],
+    /// The crease point.
+    x: Vec3,
+    /// A sample whose offset from `x` has a positive dot with this lies in face 0's half.
+    split: Vec3,
+    /// `into[k]`: the side (±1) of face k that is inside the wedge.
+    into: [f32; 2],
 }
 
 impl Wedge {
-    /// Whether the input samples within `TEST_RADIUS` of the crease point `x` sit on the two
-    /// faces: each sample is read against the face whose half it lies in, its height measured
-    /// into the wedge, and the Gaussian-weighted mean height must stay within
-    /// `TEST_TOLERANCE` + `TEST_Z` standard errors of the faces' own residual deviation.
-    fn fits(&self, input: &Cloud, x: Vec3, nbrs: &mut Vec<u32>) -> bool {
-        let delta = input.delta;
-        let [fa, fb] = &self.faces;
-        let ((_, na), (_, nb)) = (fa.under(x), fb.under(x));
+    /// The wedge at crease point `x` of `faces`; `sides[k]` is the side (±1) of the other
+    /// face's surface that face k lies on.
+    fn new(faces: [Jet; 2], deviation: f32, sides: [f32; 2], x: Vec3) -> Self {
+        let ((_, na), (_, nb)) = (faces[0].under(x), faces[1].under(x));
         let e = na.cross(nb).normalize_or_zero();
         // Each face's half runs from the crease along its surface away from the other face's
         // surface, on the side the face's points lie on.
@@ -185,38 +288,79 @@ impl Wedge {
                 t
             }
         };
-        let split = half(na, nb, self.sides[0]) - half(nb, na, self.sides[1]);
-        // Into the wedge is the side of one face that the other face lies on.
-        let (into_a, into_b) = (self.sides[1], self.sides[0]);
-        let radius = TEST_RADIUS * delta;
-        input.tree.within_into(x, radius, nbrs);
-        let inv = 1.0 / (2.0 * (radius / 2.0).powi(2));
-        let (mut sw, mut sw2, mut sh, mut shh) = (0.0f32, 0.0f32, 0.0f32, 0.0f32);
+        Wedge {
+            faces,
+            deviation,
+            x,
+            split: half(na, nb, sides[0]) - half(nb, na, sides[1]),
+            // Into the wedge is the side of one face that the other face lies on.
+            into: [sides[1], sides[0]],
+        }
+    }
+
+    /// How far sample `q` sits inside the wedge, read against the face whose half it lies in.
+    fn height(&self, q: Vec3) -> f32 {
+        let k = usize::from(self.split.dot(q - self.x) < 0.0);
+        self.into[k] * self.faces[k].residual(q)
+    }
+
+    /// The wedge test's statistics over the input samples within `TEST_RADIUS` of the crease
+    /// point, Gaussian-weighted by their distance to it.
+    fn test(&self, input: &Cloud, nbrs: &mut Vec<u32>) -> Stat {
+        let radius = TEST_RADIUS * input.delta;
+        input.tree.within_into(self.x, radius, nbrs);
+        let mut acc = Stat::default();
         for &j in nbrs.iter() {
             let q = input.positions[j as usize];
-            let h = if split.dot(q - x) >= 0.0 {
-                into_a * fa.residual(q)
-            } else {
-                into_b * fb.residual(q)
-            };
-            let w = exp_neg(-(q - x).length_squared() * inv);
-            sw += w;
-            sw2 += w * w;
-            sh += w * h;
-            shh += w * h * h;
+            acc.add(self.height(q), (q - self.x).length_squared(), radius);
         }
-        if sw <= 0.0 {
+        acc.finish(self.deviation.is_finite().then_some(self.deviation))
+    }
+}
+
+/// Weighted moments of the samples' heights into a wedge, and what the test compares.
+#[derive(Debug, Default, Clone, Copy)]
+struct Stat {
+    sw: f32,
+    sw2: f32,
+    sh: f32,
+    shh: f32,
+    /// The faces' noise (input units), once finished.
+    deviation: f32,
+}
+
+impl Stat {
+    /// Adds a sample of height `h` at squared distance `d2` from its crease point; the weight
+    /// is a Gaussian of σ = `radius` / 2.
+    fn add(&mut self, h: f32, d2: f32, radius: f32) {
+        let w = exp_neg(-d2 / (2.0 * (radius / 2.0).powi(2)));
+        self.sw += w;
+        self.sw2 += w * w;
+        self.sh += w * h;
+        self.shh += w * h * h;
+    }
+
+    /// Sets the faces' noise: `deviation` where known, else the samples' own spread (two
+    /// planes given without a refit have no deviation of their own).
+    fn finish(mut self, deviation: Option<f32>) -> Stat {
+        let mean = self.sh / self.sw.max(f32::MIN_POSITIVE);
+        self.deviation = deviation.unwrap_or_else(|| {
+            (self.shh / self.sw.max(f32::MIN_POSITIVE) - mean * mean)
+                .max(0.0)
+                .sqrt()
+        });
+        self
+    }
+
+    /// Whether the weighted mean height stays within `tolerance` δ plus `TEST_Z` standard
+    /// errors of the faces' noise; true with no samples.
+    fn fits(&self, delta: f32, tolerance: f32) -> bool {
+        if self.sw <= 0.0 {
             return true;
         }
-        let mean = sh / sw;
-        // Two planes given (no refit) have no deviation of their own: the samples' spread.
-        let deviation = if self.deviation.is_finite() {
-            self.deviation
-        } else {
-            (shh / sw - mean * mean).max(0.0).sqrt()
-        };
-        let n_eff = sw * sw / sw2.max(f32::MIN_POSITIVE);
-        mean <= TEST_TOLERANCE * delta + TEST_Z * deviation / n_eff.sqrt()
+        let mean = self.sh / self.sw;
+        let n_eff = self.sw * self.sw / self.sw2.max(f32::MIN_POSITIVE);
+        mean <= tolerance * delta + TEST_Z * self.deviation / n_eff.sqrt()
     }
 }
 
@@ -317,5 +461,31 @@ mod tests {
             "{} edge points on a fillet ({sharp} on the sharp edge)",
             pts.len()
         );
+    }
+
+    #[test]
+    fn regression_a_small_clean_fillet_whose_clones_each_pass_is_dropped_as_a_stretch() {
+        // A fillet of radius 1.5δ: its faces' planes meet 0.6δ off the arc, and its samples
+        // sit inside the wedge by a few hundredths of δ per clone, under each clone's
+        // tolerance. Read over the stretch, they fail.
+        let (sharp, _) = edge(0.0);
+        let d = delta(&sharp, &KdTree::new(&sharp));
+        let (pos, nrm) = edge(1.5 * d);
+        let (pts, _) = edge_points_of(&pos, &nrm);
+        eprintln!("{} edge points on the 1.5δ fillet", pts.len());
+        assert!(pts.len() < 10, "{} edge points on a 1.5δ fillet", pts.len());
+    }
+
+    #[test]
+    fn a_short_run_of_edge_points_is_dropped_and_a_long_one_kept() {
+        let d = 0.1;
+        let mut placed: Vec<(Vec3, Vec3, f32)> = (0..40)
+            .map(|k| (Vec3::new(k as f32 * 0.5 * d, 0.0, 0.0), Vec3::Z, 1.0))
+            .collect();
+        // 5δ long, and 10δ away from the long run.
+        placed.extend((0..11).map(|k| (Vec3::new(k as f32 * 0.5 * d, 1.0, 0.0), Vec3::Z, 1.0)));
+        let kept = long_runs(placed, d);
+        assert_eq!(kept.len(), 40);
+        assert!(kept.iter().all(|p| p.0.y == 0.0));
     }
 }
