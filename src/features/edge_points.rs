@@ -44,6 +44,11 @@ const POOL_RADIUS: f32 = 8.0;
 /// fillet's samples sit inside by a few hundredths of δ even where each clone's test passed.
 const POOL_TOLERANCE: f32 = 0.01;
 
+/// Over a stretch, the samples may also sit inside by this share of the faces' residual
+/// deviation: faces that fit their samples loosely (small faces under a 32δ jet) are offset by
+/// that much at their edges as elsewhere, and it is not a rounding (docs/results.md).
+const POOL_MISFIT: f32 = 0.5;
+
 /// Edge points within this of each other, in δ, are one run. Kept clones are up to about 2δ
 /// apart along an edge (a 2δ link split the val parts' edges into short runs).
 const RUN_LINK: f32 = 3.0;
@@ -149,7 +154,7 @@ pub fn place(v: &Inputs, crease_cos: f32, progress: &Progress) -> Vec<(Vec3, Vec
                 k.sides,
                 x,
             );
-            let fits = wedge.test(v.input, nbrs).fits(delta, TEST_TOLERANCE);
+            let fits = wedge.test(v.input, nbrs).fits(delta, TEST_TOLERANCE, 0.0);
             Some(Candidate {
                 wedge,
                 normal: own.normal,
@@ -176,7 +181,7 @@ pub fn place(v: &Inputs, crease_cos: f32, progress: &Progress) -> Vec<(Vec3, Vec
                 let k = fitting[k];
                 pool_tree.within_into(k.wedge.x, POOL_RADIUS * delta, near);
                 pooled_test(v.input, k.wedge.x, &pool, near, nbrs)
-                    .fits(delta, POOL_TOLERANCE)
+                    .fits(delta, POOL_TOLERANCE, POOL_MISFIT)
                     .then_some((k.wedge.x, k.normal, 1.0))
             },
         )
@@ -353,14 +358,14 @@ impl Stat {
     }
 
     /// Whether the weighted mean height stays within `tolerance` δ plus `TEST_Z` standard
-    /// errors of the faces' noise; true with no samples.
-    fn fits(&self, delta: f32, tolerance: f32) -> bool {
+    /// errors of the faces' noise plus `misfit` times that noise; true with no samples.
+    fn fits(&self, delta: f32, tolerance: f32, misfit: f32) -> bool {
         if self.sw <= 0.0 {
             return true;
         }
         let mean = self.sh / self.sw;
         let n_eff = self.sw * self.sw / self.sw2.max(f32::MIN_POSITIVE);
-        mean <= tolerance * delta + TEST_Z * self.deviation / n_eff.sqrt()
+        mean <= tolerance * delta + (TEST_Z / n_eff.sqrt() + misfit) * self.deviation
     }
 }
 
