@@ -42,6 +42,8 @@ const MIN_WEIGHT: f32 = 8.0;
 #[derive(Default)]
 struct Scratch {
     nbrs: Vec<u32>,
+    /// The neighbours' smoothed positions, gathered once: the label rounds read them often.
+    pos: Vec<Vec3>,
     /// Spatial weight times normal agreement.
     base: Vec<f32>,
     ws: Vec<f32>,
@@ -112,15 +114,18 @@ fn refit_point(
     let radius = SUPPORT * sheet_radius;
     let (x, n) = (g.positions[i], g.normals[i]);
     tree.within_into(x, radius, &mut s.nbrs);
+    s.pos.clear();
+    s.pos
+        .extend(s.nbrs.iter().map(|&j| g.positions[j as usize]));
     let inv = 1.0 / (2.0 * (radius / 2.0).powi(2));
     s.base.clear();
     // As in the sheets, the point's own sample gets no say.
-    s.base.extend(s.nbrs.iter().map(|&j| {
+    s.base.extend(s.nbrs.iter().zip(&s.pos).map(|(&j, &q)| {
         let j = j as usize;
         if j == i || g.normals[j].dot(n) < MIN_COS {
             return 0.0;
         }
-        exp_neg(-(g.positions[j] - x).length_squared() * inv)
+        exp_neg(-(q - x).length_squared() * inv)
     }));
     let inv_t = 1.0 / (2.0 * (TOLERANCE * g.delta).powi(2));
     let gate = |r: f32| exp_neg(-r * r * inv_t);
@@ -129,8 +134,8 @@ fn refit_point(
     // surface fitted to them, then those near the surface refitted to these.
     let near = sheet_radius * sheet_radius;
     s.ws.clear();
-    s.ws.extend(s.nbrs.iter().zip(&s.base).map(|(&j, &w)| {
-        let d = g.positions[j as usize] - x;
+    s.ws.extend(s.pos.iter().zip(&s.base).map(|(&q, &w)| {
+        let d = q - x;
         if d.length_squared() > near {
             0.0
         } else {
@@ -142,8 +147,8 @@ fn refit_point(
     for _ in 0..2 {
         let face = jet(x, n, s, g.positions, g.normals, stride)?;
         sw = 0.0;
-        for ((&j, &b), w) in s.nbrs.iter().zip(&s.base).zip(s.ws.iter_mut()) {
-            *w = b * gate(face.residual(g.positions[j as usize]));
+        for ((&q, &b), w) in s.pos.iter().zip(&s.base).zip(s.ws.iter_mut()) {
+            *w = b * gate(face.residual(q));
             sw += *w;
         }
     }

@@ -77,6 +77,10 @@ pub struct Sheet {
 #[derive(Default)]
 pub struct SheetScratch {
     nbrs: Vec<u32>,
+    /// The neighbours' positions and normals, gathered once per query: every loop below reads
+    /// them several times.
+    pos: Vec<Vec3>,
+    nrm: Vec<Vec3>,
     ws: Vec<f32>,
     density: Vec<(f32, u32)>,
     /// Per sheet, each neighbour's spatial weight times its normal's agreement with the mode
@@ -105,12 +109,17 @@ pub fn fit(c: &Cloud, p: Vec3, radius: f32, quadric: bool, s: &mut SheetScratch)
     if s.nbrs.len() < 3 {
         return;
     }
+    s.pos.clear();
+    s.nrm.clear();
+    s.pos
+        .extend(s.nbrs.iter().map(|&j| c.positions[j as usize]));
+    s.nrm.extend(s.nbrs.iter().map(|&j| c.normals[j as usize]));
     let inv = 1.0 / (2.0 * (radius / 2.0).powi(2));
     s.ws.clear();
     // The query point's own sample, where it is one, gets no say: an outlier would fit a
     // sheet through itself.
-    s.ws.extend(s.nbrs.iter().map(|&j| {
-        let d2 = (c.positions[j as usize] - p).length_squared();
+    s.ws.extend(s.pos.iter().map(|&q| {
+        let d2 = (q - p).length_squared();
         if d2 > 0.0 {
             exp_neg(-d2 * inv)
         } else {
@@ -124,13 +133,13 @@ pub fn fit(c: &Cloud, p: Vec3, radius: f32, quadric: bool, s: &mut SheetScratch)
     let sample = s.nbrs.len().div_ceil(DENSITY_SAMPLES);
     s.density.clear();
     for a in (0..s.nbrs.len()).step_by(stride) {
-        let na = c.normals[s.nbrs[a] as usize];
+        let na = s.nrm[a];
         let d: f32 = s
-            .nbrs
+            .nrm
             .iter()
             .zip(&s.ws)
             .step_by(sample)
-            .map(|(&j, &w)| w * angular(na.dot(c.normals[j as usize])))
+            .map(|(&nj, &w)| w * angular(na.dot(nj)))
             .sum();
         s.density.push((d * sample as f32, a as u32));
     }
@@ -142,7 +151,7 @@ pub fn fit(c: &Cloud, p: Vec3, radius: f32, quadric: bool, s: &mut SheetScratch)
         if s.sheets.len() == MAX_SHEETS || found == MAX_MODES || d < min_weight {
             break;
         }
-        let start = c.normals[s.nbrs[a as usize] as usize];
+        let start = s.nrm[a as usize];
         if modes[..found].iter().any(|m| m.dot(start) > SAME_MODE_COS) {
             continue;
         }
@@ -153,13 +162,12 @@ pub fn fit(c: &Cloud, p: Vec3, radius: f32, quadric: bool, s: &mut SheetScratch)
         for step in 0..SHIFT_STEPS {
             let last = step + 1 == SHIFT_STEPS;
             let (mut sum, mut sw) = (Vec3::ZERO, 0.0);
-            for (&j, &w) in s
-                .nbrs
+            for (&nj, &w) in s
+                .nrm
                 .iter()
                 .zip(&s.ws)
                 .step_by(if last { 1 } else { sample })
             {
-                let nj = c.normals[j as usize];
                 let k = w * angular(m.dot(nj));
                 sum += k * nj;
                 sw += k;
@@ -181,21 +189,21 @@ pub fn fit(c: &Cloud, p: Vec3, radius: f32, quadric: bool, s: &mut SheetScratch)
         let mw = &mut head[k];
         mw.clear();
         mw.extend(
-            s.nbrs
+            s.nrm
                 .iter()
                 .zip(&s.ws)
-                .map(|(&j, &w)| w * angular(m.dot(c.normals[j as usize]))),
+                .map(|(&nj, &w)| w * angular(m.dot(nj))),
         );
         let mut layers = 1;
         if let (Some(upper), Some(t)) = (
             tail.first_mut(),
-            layer_split(c, p, m, &s.nbrs, mw, min_weight, radius),
+            layer_split(&s.pos, p, m, mw, min_weight, radius),
         ) {
             // Two parallel layers in one mode (both walls of a slot whose normals were
             // oriented alike, or the two levels of a step): one sheet each.
             upper.clear();
-            for (&j, w) in s.nbrs.iter().zip(mw.iter_mut()) {
-                let above = m.dot(c.positions[j as usize] - p) >= t;
+            for (&q, w) in s.pos.iter().zip(mw.iter_mut()) {
+                let above = m.dot(q - p) >= t;
                 upper.push(if above { *w } else { 0.0 });
                 if above {
                     *w = 0.0;
@@ -204,10 +212,12 @@ pub fn fit(c: &Cloud, p: Vec3, radius: f32, quadric: bool, s: &mut SheetScratch)
             layers = 2;
         }
         for l in k..k + layers {
-            let items = s.nbrs.iter().zip(&s.sheet_ws[l]).map(|(&j, &w)| {
-                let (q, nj) = (c.positions[j as usize], c.normals[j as usize]);
-                (q, nj, w)
-            });
+            let items = s
+                .pos
+                .iter()
+                .zip(&s.nrm)
+                .zip(&s.sheet_ws[l])
+                .map(|((&q, &nj), &w)| (q, nj, w));
             let (foot, normal) = if quadric {
                 jet(p, m, items, radius)
             } else {
@@ -226,10 +236,10 @@ pub fn fit(c: &Cloud, p: Vec3, radius: f32, quadric: bool, s: &mut SheetScratch)
         for b in (0..s.sheets.len()).filter(|&b| b != a) {
             let (fb, nb) = (s.sheets[b].foot, s.sheets[b].normal);
             let sum: f32 = s
-                .nbrs
+                .pos
                 .iter()
                 .zip(&s.sheet_ws[a])
-                .map(|(&j, &w)| w * nb.dot(c.positions[j as usize] - fb))
+                .map(|(&q, &w)| w * nb.dot(q - fb))
                 .sum();
             s.side[a][b] = if sum < 0.0 { -1.0 } else { 1.0 };
         }
@@ -280,12 +290,10 @@ pub fn project(s: &SheetScratch, p: Vec3, min_angle_cos: f32) -> Option<(Vec3, V
 /// their heights fall into two clusters at least `LAYER_GAP` within-layer deviations apart,
 /// each of at least `min_weight` and `LAYER_MIN_SHARE` of the mode: Otsu's split of a weighted
 /// height histogram over ±`radius`. One pass: the bins keep each side's exact moments.
-#[allow(clippy::too_many_arguments)]
 fn layer_split(
-    c: &Cloud,
+    positions: &[Vec3],
     p: Vec3,
     m: Vec3,
-    nbrs: &[u32],
     ws: &[f32],
     min_weight: f32,
     radius: f32,
@@ -293,9 +301,9 @@ fn layer_split(
     let scale = LAYER_BINS as f32 / (2.0 * radius);
     // Per bin: weight, weighted height, weighted squared height.
     let mut bins = [[0f32; 3]; LAYER_BINS];
-    for (&j, &w) in nbrs.iter().zip(ws) {
+    for (&q, &w) in positions.iter().zip(ws) {
         if w > 1e-3 {
-            let h = m.dot(c.positions[j as usize] - p);
+            let h = m.dot(q - p);
             let b = (((h + radius) * scale).max(0.0) as usize).min(LAYER_BINS - 1);
             bins[b][0] += w;
             bins[b][1] += w * h;
