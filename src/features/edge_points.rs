@@ -130,7 +130,13 @@ struct Candidate {
 pub fn place(v: &Inputs, crease_cos: f32, progress: &Progress) -> Vec<(Vec3, Vec3, f32)> {
     let c = v.smoothed;
     let delta = c.delta;
-    let found = progress.map_indexed(c.positions.len(), "place edges", |i| {
+    // Only points at a crease place a clone; mapping over them alone keeps the candidates'
+    // memory to their count.
+    let at_crease: Vec<usize> = (0..c.positions.len())
+        .filter(|&i| v.creases[i].is_some())
+        .collect();
+    let found = progress.map_indexed(at_crease.len(), "place edges", |n| {
+        let i = at_crease[n];
         let k = v.creases[i]?;
         thread_local!(static S: std::cell::RefCell<Vec<u32>> = const { std::cell::RefCell::new(Vec::new()) });
         S.with(|nbrs| {
