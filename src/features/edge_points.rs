@@ -132,12 +132,11 @@ pub fn place(v: &Inputs, crease_cos: f32, progress: &Progress) -> Vec<(Vec3, Vec
     let delta = c.delta;
     // Only points at a crease place a clone; mapping over them alone keeps the candidates'
     // memory to their count.
-    let at_crease: Vec<usize> = (0..c.positions.len())
-        .filter(|&i| v.creases[i].is_some())
+    let at_crease: Vec<(usize, Crease)> = (0..c.positions.len())
+        .filter_map(|i| Some((i, v.creases[i]?)))
         .collect();
     let found = progress.map_indexed(at_crease.len(), "place edges", |n| {
-        let i = at_crease[n];
-        let k = v.creases[i]?;
+        let (i, k) = at_crease[n];
         thread_local!(static S: std::cell::RefCell<Vec<u32>> = const { std::cell::RefCell::new(Vec::new()) });
         S.with(|nbrs| {
             let nbrs = &mut *nbrs.borrow_mut();
