@@ -41,7 +41,11 @@ const MIN_WEIGHT: f32 = 8.0;
 /// Per-thread buffers.
 #[derive(Default)]
 struct Scratch {
+    /// The neighbours whose smoothed normal agrees with the point's: the others have no
+    /// weight in any loop, and dropping them first made the refits a third faster.
     nbrs: Vec<u32>,
+    /// Each kept neighbour's rank in the tree's answer: the label fits subsample by it.
+    rank: Vec<u32>,
     /// The neighbours' smoothed positions, gathered once: the label rounds read them often.
     pos: Vec<Vec3>,
     /// Spatial weight times normal agreement.
@@ -114,19 +118,31 @@ fn refit_point(
     let radius = SUPPORT * sheet_radius;
     let (x, n) = (g.positions[i], g.normals[i]);
     tree.within_into(x, radius, &mut s.nbrs);
+    let stride = s.nbrs.len().div_ceil(LABEL_SAMPLES);
+    s.rank.clear();
+    s.rank.extend(0..s.nbrs.len() as u32);
+    // As in the sheets, the point's own sample gets no say.
+    let mut kept = 0;
+    for k in 0..s.nbrs.len() {
+        let j = s.nbrs[k] as usize;
+        if j != i && g.normals[j].dot(n) >= MIN_COS {
+            s.nbrs[kept] = j as u32;
+            s.rank[kept] = k as u32;
+            kept += 1;
+        }
+    }
+    s.nbrs.truncate(kept);
+    s.rank.truncate(kept);
     s.pos.clear();
     s.pos
         .extend(s.nbrs.iter().map(|&j| g.positions[j as usize]));
     let inv = 1.0 / (2.0 * (radius / 2.0).powi(2));
     s.base.clear();
-    // As in the sheets, the point's own sample gets no say.
-    s.base.extend(s.nbrs.iter().zip(&s.pos).map(|(&j, &q)| {
-        let j = j as usize;
-        if j == i || g.normals[j].dot(n) < MIN_COS {
-            return 0.0;
-        }
-        exp_neg(-(q - x).length_squared() * inv)
-    }));
+    s.base.extend(
+        s.pos
+            .iter()
+            .map(|&q| exp_neg(-(q - x).length_squared() * inv)),
+    );
     let inv_t = 1.0 / (2.0 * (TOLERANCE * g.delta).powi(2));
     let gate = |r: f32| exp_neg(-r * r * inv_t);
     // The face grows from the point: first the samples near its tangent plane within the
@@ -143,14 +159,13 @@ fn refit_point(
         }
     }));
     let mut sw = 0.0;
-    let stride = s.nbrs.len().div_ceil(LABEL_SAMPLES);
     for _ in 0..2 {
         let face = jet(x, n, s, g.positions, g.normals, stride)?;
-        sw = 0.0;
         for ((&q, &b), w) in s.pos.iter().zip(&s.base).zip(s.ws.iter_mut()) {
             *w = b * gate(face.residual(q));
-            sw += *w;
         }
+        // Summed apart, so that the loop above vectorises.
+        sw = s.ws.iter().sum();
     }
     if sw < MIN_WEIGHT {
         return None;
@@ -203,8 +218,8 @@ fn trimmed_deviation(face: &Jet, s: &mut Scratch, from: &[Vec3]) -> f32 {
     var.sqrt()
 }
 
-/// The jet of the weighted neighbours' positions in `from` (every `stride`-th), over their PCA
-/// plane near `x`.
+/// The jet of the weighted neighbours' positions in `from` (every `stride`-th of the tree's
+/// answer), over their PCA plane near `x`.
 fn jet(
     x: Vec3,
     n: Vec3,
@@ -217,8 +232,9 @@ fn jet(
         s.nbrs
             .iter()
             .zip(&s.ws)
-            .step_by(stride.max(1))
-            .map(|(&j, &w)| (from[j as usize], normals[j as usize], w))
+            .zip(&s.rank)
+            .filter(move |(_, &k)| stride <= 1 || (k as usize).is_multiple_of(stride))
+            .map(|((&j, &w), _)| (from[j as usize], normals[j as usize], w))
     };
     let (foot, up) = sheets::pca_plane(x, n, items());
     sheets::fit_jet(foot, up, items())

@@ -82,6 +82,12 @@ pub struct SheetScratch {
     pos: Vec<Vec3>,
     nrm: Vec<Vec3>,
     ws: Vec<f32>,
+    /// All the neighbours' normals and weights, and every `DENSITY_SAMPLES`-th: the kernel loops
+    /// read them as coordinate arrays, which vectorise.
+    all: Normals,
+    sub: Normals,
+    /// One kernel value per neighbour, summed in order afterwards.
+    kernel: Vec<f32>,
     density: Vec<(f32, u32)>,
     /// Per sheet, each neighbour's spatial weight times its normal's agreement with the mode
     /// (and zero off the sheet's layer).
@@ -97,6 +103,44 @@ pub struct SheetScratch {
 #[inline]
 fn angular(cos: f32) -> f32 {
     exp_neg(-(1.0 - cos) / (BANDWIDTH * BANDWIDTH))
+}
+
+/// Unit normals as coordinate arrays, with a weight each.
+#[derive(Default)]
+struct Normals {
+    x: Vec<f32>,
+    y: Vec<f32>,
+    z: Vec<f32>,
+    w: Vec<f32>,
+}
+
+impl Normals {
+    /// Every `step`-th of `nrm` and its weight in `ws`.
+    fn fill(&mut self, nrm: &[Vec3], ws: &[f32], step: usize) {
+        for v in [&mut self.x, &mut self.y, &mut self.z, &mut self.w] {
+            v.clear();
+        }
+        for (n, &w) in nrm.iter().zip(ws).step_by(step) {
+            self.x.push(n.x);
+            self.y.push(n.y);
+            self.z.push(n.z);
+            self.w.push(w);
+        }
+    }
+
+    /// Each normal's weight times its angular kernel to `m`, into `out`: the same values as
+    /// `w * angular(m.dot(n))`, in a loop that vectorises (it was a fifth of the sheets' time).
+    fn kernel(&self, m: Vec3, out: &mut Vec<f32>) {
+        out.clear();
+        out.extend(
+            self.x
+                .iter()
+                .zip(&self.y)
+                .zip(&self.z)
+                .zip(&self.w)
+                .map(|(((&x, &y), &z), &w)| w * angular(m.x * x + m.y * y + m.z * z)),
+        );
+    }
 }
 
 /// Fits the sheets of the neighbourhood of `p` within `radius` (input units), strongest mode
@@ -131,16 +175,12 @@ pub fn fit(c: &Cloud, p: Vec3, radius: f32, quadric: bool, s: &mut SheetScratch)
     // The density only ranks the starts, so a subsample of the neighbours estimates it; the
     // shift and the fits see them all.
     let sample = s.nbrs.len().div_ceil(DENSITY_SAMPLES);
+    s.all.fill(&s.nrm, &s.ws, 1);
+    s.sub.fill(&s.nrm, &s.ws, sample);
     s.density.clear();
     for a in (0..s.nbrs.len()).step_by(stride) {
-        let na = s.nrm[a];
-        let d: f32 = s
-            .nrm
-            .iter()
-            .zip(&s.ws)
-            .step_by(sample)
-            .map(|(&nj, &w)| w * angular(na.dot(nj)))
-            .sum();
+        s.sub.kernel(s.nrm[a], &mut s.kernel);
+        let d: f32 = s.kernel.iter().sum();
         s.density.push((d * sample as f32, a as u32));
     }
     s.density.sort_unstable_by(|x, y| y.0.total_cmp(&x.0));
@@ -162,13 +202,9 @@ pub fn fit(c: &Cloud, p: Vec3, radius: f32, quadric: bool, s: &mut SheetScratch)
         for step in 0..SHIFT_STEPS {
             let last = step + 1 == SHIFT_STEPS;
             let (mut sum, mut sw) = (Vec3::ZERO, 0.0);
-            for (&nj, &w) in s
-                .nrm
-                .iter()
-                .zip(&s.ws)
-                .step_by(if last { 1 } else { sample })
-            {
-                let k = w * angular(m.dot(nj));
+            let (normals, step) = if last { (&s.all, 1) } else { (&s.sub, sample) };
+            normals.kernel(m, &mut s.kernel);
+            for (&k, &nj) in s.kernel.iter().zip(s.nrm.iter().step_by(step)) {
                 sum += k * nj;
                 sw += k;
             }
@@ -187,13 +223,7 @@ pub fn fit(c: &Cloud, p: Vec3, radius: f32, quadric: bool, s: &mut SheetScratch)
         let k = s.sheets.len();
         let (head, tail) = s.sheet_ws.split_at_mut(k + 1);
         let mw = &mut head[k];
-        mw.clear();
-        mw.extend(
-            s.nrm
-                .iter()
-                .zip(&s.ws)
-                .map(|(&nj, &w)| w * angular(m.dot(nj))),
-        );
+        s.all.kernel(m, mw);
         let mut layers = 1;
         if let (Some(upper), Some(t)) = (
             tail.first_mut(),
