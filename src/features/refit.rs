@@ -38,6 +38,15 @@ const MAX_STEP: f32 = 1.0;
 /// Fewer samples' weight than this on the face is no wider support.
 const MIN_WEIGHT: f32 = 8.0;
 
+/// A face keeps its curvature terms only where they cut its residuals this much: an F
+/// statistic, on 3 and about the effective count of degrees of freedom. Over 32δ, on one side
+/// of an edge, a quadric fitted to a flat face's noisy samples bent at the edge. On eight val
+/// parts, near-edge D2M at 1.5δ went from 0.59 × the best peer's without the test to 0.54, 0.51,
+/// 0.50 and 0.50 with 2, 4, 10 and 30. At 30 curved faces went flat: on the revolved part
+/// 2000004, D2M of all points rose to 0.53 × (0.50 without the test, 0.48 at 10;
+/// docs/results.md).
+const CURVATURE_F: f64 = 10.0;
+
 /// Per-thread buffers.
 #[derive(Default)]
 struct Scratch {
@@ -237,7 +246,7 @@ fn jet(
             .map(|((&j, &w), _)| (from[j as usize], normals[j as usize], w))
     };
     let (foot, up) = sheets::pca_plane(x, n, items());
-    sheets::fit_jet(foot, up, items())
+    sheets::fit_jet(foot, up, items(), CURVATURE_F)
 }
 
 #[cfg(test)]

@@ -391,7 +391,7 @@ fn jet(
     radius: f32,
 ) -> (Vec3, Vec3) {
     let (foot, n) = pca_plane(p, m, items.clone());
-    match fit_jet(foot, n, items) {
+    match fit_jet(foot, n, items, 0.0) {
         Some(j) => {
             let (x, up) = j.at(Vec2::ZERO);
             if !x.is_finite() || (x - foot).length() > radius {
@@ -456,12 +456,14 @@ impl Jet {
 }
 
 /// The jet of the weighted points over the plane through `foot` with normal `n`, its step off
-/// the plane shrunk as [`jet`] says; `None` when singular.
+/// the plane shrunk as [`jet`] says; the plane itself when the curvature terms' F statistic is
+/// under `curvature_f` (0: no such test). `None` when singular.
 #[allow(clippy::needless_range_loop)]
 pub(crate) fn fit_jet(
     foot: Vec3,
     n: Vec3,
     items: impl Iterator<Item = (Vec3, Vec3, f32)>,
+    curvature_f: f64,
 ) -> Option<Jet> {
     let (t1, t2) = n.any_orthonormal_pair();
     // One pass gathers the moments with weights w (the fit) and w² (its variance).
@@ -521,6 +523,21 @@ pub(crate) fn fit_jet(
         (1.0 - JET_VARIANCE_INFLATION * var / (step * step)).max(0.0)
     } else {
         0.0
+    };
+    // The curvature terms' reduction of the residuals, per term, against the jet's residual
+    // variance; a sample of weight w counts as w̄₂ = Σw²/Σw samples.
+    let keep = if curvature_f > 0.0 {
+        let rss_plane = (swhh - (0..3).map(|i| cp[i] * atb[i]).sum::<f64>()).max(0.0);
+        let wbar2 = w2 / sw.max(f64::MIN_POSITIVE);
+        let dof = (sw - 6.0 * wbar2).max(wbar2);
+        let f = (rss_plane - rss).max(0.0) / (3.0 * wbar2) / (rss / dof).max(f64::MIN_POSITIVE);
+        if f < curvature_f {
+            0.0
+        } else {
+            keep
+        }
+    } else {
+        keep
     };
     let c: [f32; 6] = std::array::from_fn(|k| {
         let plane = if k < 3 { cp[k] } else { 0.0 };
@@ -779,6 +796,59 @@ mod tests {
         let cap = |x: f32, y: f32| 2.0 - (4.0 - x * x - y * y).sqrt();
         let (plane, jet) = (jet_error(cap, 0.01, false), jet_error(cap, 0.01, true));
         assert!(jet < 0.3 * plane, "cap: plane {plane}, jet {jet}");
+    }
+
+    /// Mean |height error| at the origin of jets fitted (with `curvature_f`) to 40 noisy
+    /// samplings of `height` over the half-disc u ≤ 0 of radius 32: one face of an edge at
+    /// u = 0, as the refit sees it.
+    fn half_disc_error(height: impl Fn(f32, f32) -> f32, noise: f32, curvature_f: f64) -> f32 {
+        let mut seed = 7u64;
+        let mut unit = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 40) as f32 / (1u64 << 24) as f32
+        };
+        let mut sum = 0.0;
+        for _ in 0..40 {
+            let mut items = Vec::new();
+            while items.len() < 1500 {
+                let (u, v) = (-32.0 * unit(), 64.0 * unit() - 32.0);
+                if u * u + v * v > 32.0 * 32.0 {
+                    continue;
+                }
+                // A sum of three uniforms: roughly Gaussian, of deviation `noise`.
+                let e = (unit() + unit() + unit() - 1.5) * 2.0 * noise;
+                let w = exp_neg(-(u * u + v * v) / (2.0 * 16.0 * 16.0));
+                items.push((Vec3::new(u, v, height(u, v) + e), Vec3::Z, w));
+            }
+            let jet = fit_jet(Vec3::ZERO, Vec3::Z, items.into_iter(), curvature_f).unwrap();
+            sum += (jet.under(Vec3::ZERO).0.z - height(0.0, 0.0)).abs();
+        }
+        sum / 40.0
+    }
+
+    #[test]
+    fn the_curvature_test_flattens_a_noisy_half_plane_and_keeps_a_curved_one() {
+        // A flat face, noise 1.5: at the edge the jet's free curvature is all variance, which
+        // the shrink alone leaves in part (here 0.083 against 0.068 with the test).
+        let flat = |_: f32, _: f32| 0.0;
+        let (free, tested) = (
+            half_disc_error(flat, 1.5, 0.0),
+            half_disc_error(flat, 1.5, 4.0),
+        );
+        assert!(
+            tested < 0.9 * free,
+            "flat: untested {free}, tested {tested}"
+        );
+        // A cylinder of radius 30 across the edge: the test keeps the jet (0.09 off), where
+        // the plane is 1.8 off.
+        let bent = |u: f32, _: f32| u * u / 60.0;
+        let (plane, tested) = (
+            half_disc_error(bent, 1.5, 1e9),
+            half_disc_error(bent, 1.5, 4.0),
+        );
+        assert!(tested < 0.5 * plane, "bent: plane {plane}, tested {tested}");
     }
 
     #[test]
