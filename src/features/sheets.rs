@@ -803,23 +803,22 @@ mod tests {
     /// samplings of `height` over the half-disc u ≤ 0 of radius 32: one face of an edge at
     /// u = 0, as the refit sees it.
     fn half_disc_error(height: impl Fn(f32, f32) -> f32, noise: f32, curvature_f: f64) -> f32 {
-        let mut seed = 7u64;
-        let mut unit = || {
-            seed = seed
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (seed >> 40) as f32 / (1u64 << 24) as f32
-        };
+        use rand::Rng;
+        use rand_distr::Distribution;
+        let mut rng = crate::core::seed::run_rng(7);
+        let gauss = rand_distr::Normal::new(0.0, noise).unwrap();
         let mut sum = 0.0;
         for _ in 0..40 {
             let mut items = Vec::new();
             while items.len() < 1500 {
-                let (u, v) = (-32.0 * unit(), 64.0 * unit() - 32.0);
+                let (u, v) = (
+                    -32.0 * rng.random::<f32>(),
+                    64.0 * rng.random::<f32>() - 32.0,
+                );
                 if u * u + v * v > 32.0 * 32.0 {
                     continue;
                 }
-                // A sum of three uniforms: roughly Gaussian, of deviation `noise`.
-                let e = (unit() + unit() + unit() - 1.5) * 2.0 * noise;
+                let e = gauss.sample(&mut rng);
                 let w = exp_neg(-(u * u + v * v) / (2.0 * 16.0 * 16.0));
                 items.push((Vec3::new(u, v, height(u, v) + e), Vec3::Z, w));
             }
@@ -832,22 +831,22 @@ mod tests {
     #[test]
     fn the_curvature_test_flattens_a_noisy_half_plane_and_keeps_a_curved_one() {
         // A flat face, noise 1.5: at the edge the jet's free curvature is all variance, which
-        // the shrink alone leaves in part (here 0.083 against 0.068 with the test).
+        // the shrink alone leaves in part (here 0.081 against 0.063 with the refit's threshold, 10).
         let flat = |_: f32, _: f32| 0.0;
         let (free, tested) = (
             half_disc_error(flat, 1.5, 0.0),
-            half_disc_error(flat, 1.5, 4.0),
+            half_disc_error(flat, 1.5, 10.0),
         );
         assert!(
             tested < 0.9 * free,
             "flat: untested {free}, tested {tested}"
         );
-        // A cylinder of radius 30 across the edge: the test keeps the jet (0.09 off), where
+        // A cylinder of radius 30 across the edge: the test keeps the jet (0.10 off), where
         // the plane is 1.8 off.
         let bent = |u: f32, _: f32| u * u / 60.0;
         let (plane, tested) = (
             half_disc_error(bent, 1.5, 1e9),
-            half_disc_error(bent, 1.5, 4.0),
+            half_disc_error(bent, 1.5, 10.0),
         );
         assert!(tested < 0.5 * plane, "bent: plane {plane}, tested {tested}");
     }
