@@ -129,19 +129,15 @@ fn refit_point(
     tree.within_into(x, radius, &mut s.nbrs);
     let stride = s.nbrs.len().div_ceil(LABEL_SAMPLES);
     s.rank.clear();
-    s.rank.extend(0..s.nbrs.len() as u32);
     // As in the sheets, the point's own sample gets no say.
-    let mut kept = 0;
     for k in 0..s.nbrs.len() {
         let j = s.nbrs[k] as usize;
         if j != i && g.normals[j].dot(n) >= MIN_COS {
-            s.nbrs[kept] = j as u32;
-            s.rank[kept] = k as u32;
-            kept += 1;
+            s.nbrs[s.rank.len()] = j as u32;
+            s.rank.push(k as u32);
         }
     }
-    s.nbrs.truncate(kept);
-    s.rank.truncate(kept);
+    s.nbrs.truncate(s.rank.len());
     s.pos.clear();
     s.pos
         .extend(s.nbrs.iter().map(|&j| g.positions[j as usize]));
