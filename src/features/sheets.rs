@@ -456,6 +456,9 @@ impl Jet {
     }
 }
 
+/// The degree of each of the jet's terms 1, u, v, u², uv, v².
+const JET_DEGREE: [i32; 6] = [0, 1, 1, 2, 2, 2];
+
 /// The jet of the weighted points over the plane through `foot` with normal `n`, its step off
 /// the plane shrunk as [`jet`] says; the plane itself when the curvature terms' F statistic is
 /// under `curvature_f` (0: no such test). `None` when singular.
@@ -497,6 +500,24 @@ pub(crate) fn fit_jet(
             bw2[i][j] = bw2[j][i];
         }
     }
+    // Lengths in units of the samples' RMS spread over the plane, so that the ridge and the
+    // solver's pivot test mean the same for a part in millimetres as in metres: with raw
+    // lengths the ridge outweighed the curvature moments (∝ length⁴) of a part 0.2 units
+    // across (regression test below).
+    let spread = ((ata[1][1] + ata[2][2]) / sw.max(f64::MIN_POSITIVE)).sqrt();
+    if !(spread.is_finite() && spread > 0.0) {
+        return None;
+    }
+    let inv = 1.0 / spread;
+    let scale: [f64; 6] = std::array::from_fn(|k| inv.powi(JET_DEGREE[k]));
+    for i in 0..6 {
+        atb[i] *= scale[i] * inv;
+        for j in 0..6 {
+            ata[i][j] *= scale[i] * scale[j];
+            bw2[i][j] *= scale[i] * scale[j];
+        }
+    }
+    swhh *= inv * inv;
     for i in 0..6 {
         // A little ridge keeps a strip of points (one face of a thin wall) solvable.
         ata[i][i] += 1e-6 * sw;
@@ -540,9 +561,10 @@ pub(crate) fn fit_jet(
     } else {
         keep
     };
+    // Back to input units: the term of degree d scales as spread^(1 − d).
     let c: [f32; 6] = std::array::from_fn(|k| {
         let plane = if k < 3 { cp[k] } else { 0.0 };
-        (plane + keep * (cq[k] - plane)) as f32
+        ((plane + keep * (cq[k] - plane)) * spread.powi(1 - JET_DEGREE[k])) as f32
     });
     Some(Jet {
         origin: foot,
@@ -797,6 +819,31 @@ mod tests {
         let cap = |x: f32, y: f32| 2.0 - (4.0 - x * x - y * y).sqrt();
         let (plane, jet) = (jet_error(cap, 0.01, false), jet_error(cap, 0.01, true));
         assert!(jet < 0.3 * plane, "cap: plane {plane}, jet {jet}");
+    }
+
+    #[test]
+    fn regression_a_part_a_thousand_times_smaller_gets_the_same_jet() {
+        // The solver's ridge was in absolute units: on the octagonal pocket (0.23 units
+        // across) it outweighed the curvature moments and flattened every face.
+        let cap = |x: f32, y: f32| 2.0 - (4.0 - x * x - y * y).sqrt();
+        let height_at = |scale: f32| {
+            let items = (-10..=10)
+                .flat_map(|i| (-10..=10).map(move |j| (i as f32 * 0.05, j as f32 * 0.05)))
+                .map(|(x, y)| {
+                    let w = exp_neg(-(x * x + y * y) / 0.5);
+                    (Vec3::new(x, y, cap(x, y)) * scale, Vec3::Z, w)
+                });
+            let jet = fit_jet(Vec3::ZERO, Vec3::Z, items, 0.0).expect("a jet");
+            jet.under(Vec3::new(0.4, 0.3, 0.0) * scale).0.z / scale
+        };
+        let want = cap(0.4, 0.3);
+        for scale in [1.0, 1e-3] {
+            let got = height_at(scale);
+            assert!(
+                (got - want).abs() < 0.03 * want,
+                "scale {scale}: height {got}, the cap's {want}"
+            );
+        }
     }
 
     /// Mean |height error| at the origin of jets fitted (with `curvature_f`) to 40 noisy

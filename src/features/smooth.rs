@@ -1103,6 +1103,46 @@ mod tests {
         );
     }
 
+    #[test]
+    fn regression_a_sphere_a_thousand_times_smaller_is_smoothed_alike() {
+        // Every length is in δ, so the result should not depend on the units: the jets' ridge
+        // was absolute, and a part 0.23 units across came out flattened (docs/results.md).
+        let mesh = crate::core::shapes::icosphere(1.0, 5);
+        let mut cloud = crate::core::sampling::sample_uniform(&mesh, 6_000, 4);
+        let tree = KdTree::new(&cloud.positions);
+        let d = crate::core::spatial::delta(&cloud.positions, &tree);
+        crate::core::sampling::add_normal_noise(&mut cloud, 0.5 * d, 6);
+        let nrm: Vec<Vec3> = cloud.positions.iter().map(|p| p.normalize()).collect();
+        let s = vec![0.0; cloud.len()];
+        let radial_error = |scale: f32| {
+            let pos: Vec<Vec3> = cloud.positions.iter().map(|&p| p * scale).collect();
+            let params = Params {
+                place_edges: false,
+                ..Params::default()
+            };
+            let out = smooth_arrays(
+                &pos,
+                &nrm,
+                &s,
+                d * scale,
+                &params,
+                None,
+                &Progress::hidden(),
+            );
+            let sum: f32 = out
+                .positions
+                .iter()
+                .map(|p| (p.length() / scale - 1.0).abs())
+                .sum();
+            sum / pos.len() as f32
+        };
+        let (unit, small) = (radial_error(1.0), radial_error(1e-3));
+        assert!(
+            (small - unit).abs() < 0.1 * unit,
+            "radial error {unit} at scale 1, {small} at scale 0.001"
+        );
+    }
+
     /// Mean and max distance to the exact cube surface of half-side 0.5.
     fn cube_error(ps: &[Vec3]) -> (f32, f32) {
         let d: Vec<f32> = ps
