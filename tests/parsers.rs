@@ -196,7 +196,15 @@ proptest! {
         prop_assert_eq!(&back.normals, &c.normals);
         if let Ok(text) = xyz::to_bytes(&c) {
             let back = xyz::parse(&text).unwrap();
-            prop_assert_eq!(&back.positions, &c.positions);
+            prop_assert_eq!(back.len(), c.len());
+            // Exact near the origin; a cloud far from it gets a georef, within f32 of its extent.
+            let reach = c.positions.iter().fold(1e-6f64, |m, p| m.max(p.abs().max_element() as f64));
+            for i in 0..c.len() {
+                prop_assert!((back.world(i) - c.positions[i].as_dvec3()).abs().max_element() <= reach * 1e-7);
+            }
+            if back.georef.is_none() {
+                prop_assert_eq!(&back.positions, &c.positions);
+            }
             prop_assert_eq!(&back.normals, &c.normals);
             prop_assert_eq!(back.attribute("sharpness"), c.attribute("sharpness"));
         }
