@@ -23,8 +23,9 @@ pub struct Args {
     /// sharpness; the others are barrier methods that cut neighbours at the sharpness field.
     #[arg(long, value_enum, default_value_t = Method::default())]
     method: Method,
-    /// Smoothing passes [default: 3 with sheets, which then refits near-edge points twice over 4R
-    /// and makes one closing pass; 2 with the others].
+    /// Smoothing passes [default: 2 with sheets, after a first pass that only takes each point's
+    /// normal from its sheets; then it refits near-edge points twice over 4R and makes one
+    /// closing pass; 2 with the others].
     #[arg(long)]
     iterations: Option<usize>,
     /// Surface fitted to each point's weighted neighbours.

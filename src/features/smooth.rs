@@ -30,8 +30,10 @@ const RISE: f32 = 0.1;
 /// Default smoothing passes of the barrier methods: the second pass runs on the first's
 /// output (docs/results.md).
 pub const DEFAULT_ITERATIONS: usize = 2;
-/// Default smoothing passes of `sheets` before its refits.
-pub const SHEETS_ITERATIONS: usize = 3;
+/// Default smoothing passes of `sheets` before its refits. A first pass before them moves
+/// nothing and only takes each point's normal from its sheets: on the val split, that pass and
+/// two more gave lower near-edge D2M than three from the PCA normals (docs/results.md).
+pub const SHEETS_ITERATIONS: usize = 2;
 /// Rings and spokes of the smoothing kernel's radial grid: spacing R/15 ≈ 0.5δ at R = 8δ.
 /// The proxy surface (r = 3δ) interpolates sharpness smoothly at that scale; 15×15 grids gave
 /// the same D2M as 30×30 within 2% (docs/results.md) at a third of the time.
@@ -703,6 +705,19 @@ fn smooth_ordered(
     // Each point's crease in the last sheets pass: edge points start from it.
     let mut creases: Vec<Option<edge_points::Crease>> = vec![None; pos.len()];
     let stuck = degenerate_neighbourhoods(field, params.radius * delta);
+    if params.method == Method::Sheets {
+        // PCA normals blend what their k neighbours reach: the two faces of an edge, or both
+        // faces of a plate thinner than the neighbourhood, where a point pushed inward by noise
+        // tilts most. A sheet that trusted them dropped those points and moved outward. The
+        // first pass starts from the normals of the sheets, which are fitted to positions.
+        let f = Field::new(&pos, &nrm, sharpness, field.tree, delta);
+        let out = sheets_pass(&f, params, progress, "smooth: normals");
+        for (i, o) in out.into_iter().enumerate() {
+            if !stuck[i] {
+                nrm[i] = o.1;
+            }
+        }
+    }
     let passes = params.iterations.max(1);
     let refits = if params.method == Method::Sheets {
         refit::ROUNDS
@@ -1352,5 +1367,65 @@ mod tests {
             "{} edge points, mean {edge_mean}δ",
             edge_d.len()
         );
+    }
+
+    #[test]
+    fn regression_a_thin_plates_faces_are_not_pushed_outward() {
+        // Two faces 7δ apart with 1.5δ noise: the 30 nearest neighbours of a point pushed
+        // inward reach the other face, so its PCA normal tilts, and a sheet that trusted those
+        // normals lost the inward points and moved outward.
+        let (n, step) = (70, 0.1f32);
+        let thick = 7.0 * step;
+        let mut rng = crate::core::seed::run_rng(11);
+        use rand::Rng;
+        use rand_distr::{Distribution, Normal};
+        let noise = Normal::new(0.0f32, 1.5 * step).unwrap();
+        let mut pos = Vec::new();
+        for (z, up) in [(0.0, -1.0f32), (thick, 1.0)] {
+            for i in 0..n * n {
+                let (u, v) = ((i % n) as f32, (i / n) as f32);
+                let j = Vec3::new(rng.random::<f32>() - 0.5, rng.random::<f32>() - 0.5, 0.0);
+                let h = up * noise.sample(&mut rng);
+                pos.push(Vec3::new(u * step, v * step, z + h) + j * step);
+            }
+        }
+        let tree = KdTree::new(&pos);
+        let nrm = normals::compute(&pos, &tree, 30, &Progress::hidden());
+        let d = delta(&pos, &tree);
+        let p = Params {
+            method: Method::Sheets,
+            iterations: Method::Sheets.default_iterations(),
+            place_edges: false,
+            ..Default::default()
+        };
+        let out = smooth_arrays(&pos, &nrm, &[], d, &p, None, &Progress::hidden());
+        let inner = |k: usize| {
+            let q = out.positions[k];
+            let c = n as f32 * step * 0.5;
+            (q.x - c).abs() < 0.3 * c && (q.y - c).abs() < 0.3 * c
+        };
+        for (face, z, up) in [(0..n * n, 0.0, -1.0f32), (n * n..2 * n * n, thick, 1.0)] {
+            let ks: Vec<usize> = face.filter(|&k| inner(k)).collect();
+            let bias = ks
+                .iter()
+                .map(|&k| up * (out.positions[k].z - z))
+                .sum::<f32>()
+                / ks.len() as f32
+                / step;
+            let err = ks
+                .iter()
+                .map(|&k| (out.positions[k].z - z).abs())
+                .sum::<f32>()
+                / ks.len() as f32
+                / step;
+            eprintln!(
+                "face at {z}: bias {bias}δ, mean error {err}δ over {}",
+                ks.len()
+            );
+            assert!(
+                bias.abs() < 0.1 && err < 0.3,
+                "face at {z}: bias {bias}δ, error {err}δ"
+            );
+        }
     }
 }
