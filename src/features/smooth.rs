@@ -1047,14 +1047,21 @@ mod tests {
         }
     }
 
-    #[test]
-    fn the_sphere_fit_keeps_a_noisy_spheres_radius_where_the_plane_fit_shrinks_it() {
+    /// 6,000 samples of the unit sphere with 0.5δ of noise along the normals, their exact
+    /// radial normals, and δ of the clean samples.
+    fn noisy_unit_sphere() -> (crate::core::cloud::PointCloud, Vec<Vec3>, f32) {
         let mesh = crate::core::shapes::icosphere(1.0, 5);
         let mut cloud = crate::core::sampling::sample_uniform(&mesh, 6_000, 4);
         let tree = KdTree::new(&cloud.positions);
         let d = crate::core::spatial::delta(&cloud.positions, &tree);
         crate::core::sampling::add_normal_noise(&mut cloud, 0.5 * d, 6);
         let nrm: Vec<Vec3> = cloud.positions.iter().map(|p| p.normalize()).collect();
+        (cloud, nrm, d)
+    }
+
+    #[test]
+    fn the_sphere_fit_keeps_a_noisy_spheres_radius_where_the_plane_fit_shrinks_it() {
+        let (cloud, nrm, d) = noisy_unit_sphere();
         let s = vec![0.0; cloud.len()];
         let radial = |ps: &[Vec3]| {
             let e: Vec<f32> = ps.iter().map(|p| p.length() - 1.0).collect();
@@ -1122,12 +1129,7 @@ mod tests {
     fn regression_a_sphere_a_thousand_times_smaller_is_smoothed_alike() {
         // Every length is in δ, so the result should not depend on the units: the jets' ridge
         // was absolute, and a part 0.23 units across came out flattened (docs/results.md).
-        let mesh = crate::core::shapes::icosphere(1.0, 5);
-        let mut cloud = crate::core::sampling::sample_uniform(&mesh, 6_000, 4);
-        let tree = KdTree::new(&cloud.positions);
-        let d = crate::core::spatial::delta(&cloud.positions, &tree);
-        crate::core::sampling::add_normal_noise(&mut cloud, 0.5 * d, 6);
-        let nrm: Vec<Vec3> = cloud.positions.iter().map(|p| p.normalize()).collect();
+        let (cloud, nrm, d) = noisy_unit_sphere();
         let s = vec![0.0; cloud.len()];
         let radial_error = |scale: f32| {
             let pos: Vec<Vec3> = cloud.positions.iter().map(|&p| p * scale).collect();
