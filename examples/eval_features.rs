@@ -192,6 +192,7 @@ fn main() {
             let sharp = Stage::Sharpness {
                 model: "sharpness-hm-stn".into(),
                 radius: 8.0,
+                refine: false,
             };
             let cnn = pipeline::run(c.clone(), &[sharp], &progress)
                 .expect("model")

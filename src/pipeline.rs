@@ -20,9 +20,9 @@ use crate::features::edges::{self, EdgeGraph, EdgeParams};
 use crate::features::field::Field;
 use crate::features::infer;
 use crate::features::segment;
-use crate::features::sharpness;
 use crate::features::smooth;
 use crate::features::upsample;
+use crate::features::{crease_distance, sharpness};
 use crate::local::representation::Cloud;
 
 /// Errors raised inside stages.
@@ -108,6 +108,10 @@ pub enum Stage {
         /// Neighbourhood radius in δ, (0, 50].
         #[serde(default = "defaults::sharpness_radius")]
         radius: f32,
+        /// Recompute the field where it is at least 0.3 from each point's distance to the
+        /// line where its two faces meet (`crease_distance`); off by default.
+        #[serde(default)]
+        refine: bool,
     },
     /// Feature-aware smoothing with radius `radius`·δ; appends points placed on sharp edges
     /// (`edge` = 1) after the input points. A barrier method computes sharpness first when it
@@ -478,10 +482,11 @@ impl Run {
             self.need(stage.name(), 8)?;
             self.ensure_normals(progress)?;
             if self.cloud.attribute("sharpness").is_none() {
-                self.sharpness(m, sharpness::DEFAULT_RADIUS, progress)?;
+                self.sharpness(m, sharpness::DEFAULT_RADIUS, false, progress)?;
                 self.ran.stages.push(Stage::Sharpness {
                     model: m.to_string(),
                     radius: sharpness::DEFAULT_RADIUS,
+                    refine: false,
                 });
             }
         }
@@ -491,9 +496,13 @@ impl Run {
                 self.ensure_normals(progress)?;
                 self.project(*radius, progress)?;
             }
-            Stage::Sharpness { model, radius } => {
+            Stage::Sharpness {
+                model,
+                radius,
+                refine,
+            } => {
                 self.ensure_normals(progress)?;
-                self.sharpness(model, *radius, progress)?;
+                self.sharpness(model, *radius, *refine, progress)?;
             }
             Stage::Smooth {
                 radius,
@@ -545,10 +554,11 @@ impl Run {
                 self.need(stage.name(), upsample::MIN_POINTS)?;
                 self.ensure_normals(progress)?;
                 if *sharpness && self.cloud.attribute("sharpness").is_none() {
-                    self.sharpness(sharpness_model, sharpness::DEFAULT_RADIUS, progress)?;
+                    self.sharpness(sharpness_model, sharpness::DEFAULT_RADIUS, false, progress)?;
                     self.ran.stages.push(Stage::Sharpness {
                         model: sharpness_model.clone(),
                         radius: sharpness::DEFAULT_RADIUS,
+                        refine: false,
                     });
                 }
                 let p = upsample::Params {
@@ -635,11 +645,13 @@ impl Run {
         Ok(())
     }
 
-    /// Adds the `sharpness` column from `model` with neighbourhoods of radius `radius`·δ.
+    /// Adds the `sharpness` column from `model` with neighbourhoods of radius `radius`·δ,
+    /// with `refine` recomputed near creases from the faces' intersection.
     fn sharpness(
         &mut self,
         model: &str,
         radius: f32,
+        refine: bool,
         progress: &Progress,
     ) -> Result<(), PipelineError> {
         self.need("sharpness", 2)?;
@@ -656,7 +668,10 @@ impl Run {
             tree,
             delta: *delta,
         };
-        let s = sharpness::compute(&c, &m, radius, progress)?;
+        let mut s = sharpness::compute(&c, &m, radius, progress)?;
+        if refine && !progress.is_cancelled() {
+            s = crease_distance::refine(&c, &s, crease_distance::DEFAULT_GATE, progress);
+        }
         if progress.is_cancelled() {
             return Err(PipelineError::Cancelled);
         }
@@ -930,6 +945,7 @@ mod tests {
         let stage = Stage::Sharpness {
             model: sharpness::DEFAULT_MODEL.into(),
             radius: 8.0,
+            refine: false,
         };
         let with_exact = run(
             exact.clone(),

@@ -976,6 +976,48 @@ fn eval_sharpness_scores_fields_against_the_curves_side_by_side() {
     let s = &r["cases"][0]["fields"]["pca"];
     assert_eq!(s["points"].as_u64(), Some(3000));
     assert!(s["sharp"].as_u64().unwrap() > 100, "{s}");
+    // Refined near creases, the clean cube's field is nearer the truth (measured: recall
+    // 0.852 → 0.980, RMSE 0.230δ → 0.165δ), and the dump holds both fields per point.
+    let refined = f.p("refined.json");
+    let dump = f.root.join("dump");
+    ok(&[
+        "eval-sharpness",
+        "--parts",
+        &parts.to_string_lossy(),
+        "--model",
+        "sharpness-hm-cadgen-cut",
+        "--model",
+        "sharpness-hm-cadgen-cut+refine",
+        "--points",
+        "4000",
+        "--noise",
+        "0",
+        "--json",
+        &refined,
+        "--dump",
+        &dump.to_string_lossy(),
+    ]);
+    let r = json(&std::fs::read_to_string(&refined).unwrap());
+    let (raw, fine) = (
+        &r["cases"][0]["fields"]["sharpness-hm-cadgen-cut"],
+        &r["cases"][0]["fields"]["sharpness-hm-cadgen-cut+refine"],
+    );
+    let num = |s: &serde_json::Value, k: &str| s[k].as_f64().unwrap();
+    assert!(
+        num(fine, "recall") > num(raw, "recall") + 0.05,
+        "{raw} {fine}"
+    );
+    assert!(num(fine, "rmse") < num(raw, "rmse"), "{raw} {fine}");
+    let dumped = dump.join("0000001.n0.ply").to_string_lossy().into_owned();
+    let info = json(&ok(&["info", &dumped, "--json"]));
+    let text = info.to_string();
+    for column in [
+        "sharpness_gt",
+        "s_sharpness_hm_cadgen_cut",
+        "s_sharpness_hm_cadgen_cut_refine",
+    ] {
+        assert!(text.contains(column), "{column}: {text}");
+    }
     // A folder without parts is a usage error that says how to make one.
     let o = crease(&["eval-sharpness", "--parts", &f.root.to_string_lossy()]);
     assert_eq!(o.status.code(), Some(2));

@@ -10,6 +10,7 @@ use glam::Vec3;
 use serde::Serialize;
 
 use super::CliError;
+use crate::core::cloud::AttrData;
 use crate::core::mesh::MeshIndex;
 use crate::core::normals;
 use crate::core::progress::Progress;
@@ -20,7 +21,7 @@ use crate::data::dataset::{curves_beside, read_part};
 use crate::data::field_score::{self, Score};
 use crate::data::synth::{self, Shape};
 use crate::features::infer::{self, Model};
-use crate::features::{sharpness, variation};
+use crate::features::{crease_distance, sharpness, variation};
 use crate::local::representation::Cloud;
 use crate::pipeline::PipelineError;
 
@@ -42,7 +43,8 @@ pub struct Args {
     #[arg(long)]
     half_pipe: bool,
     /// Fields to score: a model name from the manifest, DIR/NAME for a model in another
-    /// folder's manifest, or `pca`. Repeatable; default: every shipped model and `pca`.
+    /// folder's manifest, either with `+refine` for its field refined near creases (as
+    /// `sharpness --refine` does), or `pca`. Repeatable; default: every shipped model and `pca`.
     #[arg(long)]
     model: Vec<String>,
     /// Noise levels, σ in δ of the clean samples, along the true normals.
@@ -67,6 +69,10 @@ pub struct Args {
     /// Write the whole report (every shape) as JSON here.
     #[arg(long, value_name = "FILE")]
     json: Option<PathBuf>,
+    /// Also write each scored cloud here (`NAME.nNOISE.ply`: PCA normals, `sharpness_gt`,
+    /// `concave`, and one column per field), for per-point analysis.
+    #[arg(long, value_name = "DIR")]
+    dump: Option<PathBuf>,
 }
 
 /// One field on one cloud.
@@ -107,22 +113,30 @@ struct Report {
     cases: Vec<CaseResult>,
 }
 
+/// Suffix of a `--model` that refines the model's field near creases (`crease_distance`).
+const REFINE: &str = "+refine";
+
 enum Field {
     Pca,
-    Model(std::sync::Arc<Model>),
+    /// A model, and whether its field is refined near creases.
+    Model(std::sync::Arc<Model>, bool),
 }
 
 fn load_field(spec: &str) -> Result<(String, Field), CliError> {
     if spec == PCA {
         return Ok((PCA.into(), Field::Pca));
     }
-    let model = match spec.rsplit_once('/') {
+    let (name, refine) = match spec.strip_suffix(REFINE) {
+        Some(name) => (name, true),
+        None => (spec, false),
+    };
+    let model = match name.rsplit_once('/') {
         Some((dir, name)) => {
             std::sync::Arc::new(Model::load(Path::new(dir), name).map_err(PipelineError::from)?)
         }
-        None => infer::cached(spec).map_err(PipelineError::from)?,
+        None => infer::cached(name).map_err(PipelineError::from)?,
     };
-    Ok((spec.to_string(), Field::Model(model)))
+    Ok((spec.to_string(), Field::Model(model, refine)))
 }
 
 /// A cloud ready for the fields: noisy positions, PCA normals, tree, δ, and the truth.
@@ -189,14 +203,20 @@ fn prepare(
 fn run_field(f: &Field, p: &Prepared, radius: f32) -> Result<Vec<f32>, CliError> {
     Ok(match f {
         Field::Pca => variation::compute(&p.positions, &p.tree, radius * p.delta),
-        Field::Model(m) => {
+        Field::Model(m, refine) => {
             let c = Cloud {
                 positions: &p.positions,
                 normals: &p.normals,
                 tree: &p.tree,
                 delta: p.delta,
             };
-            sharpness::compute(&c, m, radius, &Progress::hidden()).map_err(PipelineError::from)?
+            let hidden = Progress::hidden();
+            let s = sharpness::compute(&c, m, radius, &hidden).map_err(PipelineError::from)?;
+            if *refine {
+                crease_distance::refine(&c, &s, crease_distance::DEFAULT_GATE, &hidden)
+            } else {
+                s
+            }
         }
     })
 }
@@ -279,9 +299,28 @@ pub fn run(a: Args, progress: &Progress) -> Result<(), CliError> {
                 seed ^ 0x77,
             );
             let mut results = BTreeMap::new();
+            let mut dumped = a.dump.as_ref().map(|_| {
+                let mut c = crate::core::cloud::PointCloud::from_positions(p.positions.clone());
+                c.normals = Some(p.normals.clone());
+                let concave = p.concave.iter().map(|&b| b as u32).collect();
+                // Lengths match the cloud's, so these cannot fail.
+                let _ = c.set_attribute("sharpness_gt", AttrData::F32(p.truth.clone()));
+                let _ = c.set_attribute("concave", AttrData::U32(concave));
+                c
+            });
             for (fname, f) in &fields {
                 let t = Instant::now();
                 let s = run_field(f, &p, a.radius)?;
+                if let Some(c) = dumped.as_mut() {
+                    let column: String = fname
+                        .rsplit('/')
+                        .next()
+                        .unwrap_or(fname)
+                        .chars()
+                        .map(|ch| if ch.is_ascii_alphanumeric() { ch } else { '_' })
+                        .collect();
+                    let _ = c.set_attribute(&format!("s_{column}"), AttrData::F32(s.clone()));
+                }
                 results.insert(
                     fname.clone(),
                     FieldResult {
@@ -289,6 +328,14 @@ pub fn run(a: Args, progress: &Progress) -> Result<(), CliError> {
                         seconds: t.elapsed().as_secs_f64(),
                     },
                 );
+            }
+            if let (Some(dir), Some(c)) = (&a.dump, &dumped) {
+                std::fs::create_dir_all(dir)
+                    .map_err(|e| CliError::Usage(format!("--dump {}: {e}", dir.display())))?;
+                let stem = Path::new(&name)
+                    .file_stem()
+                    .map_or(name.clone(), |s| s.to_string_lossy().into_owned());
+                super::args::write_plain(&dir.join(format!("{stem}.n{noise}.ply")), c, false)?;
             }
             cases.push(CaseResult {
                 group: group.clone(),

@@ -334,6 +334,7 @@ fn sharpness_sr(a: &Args, sharpness_model: &str, progress: &Progress) -> Result<
                 let field = Stage::Sharpness {
                     model: sharpness_model.to_string(),
                     radius: sharpness::DEFAULT_RADIUS,
+                    refine: false,
                 };
                 let (c1, t_field) = timed(cloud.clone(), std::slice::from_ref(&field))?;
                 let (carried, t_carry) = timed(c1.cloud, &[up(true)])?;

@@ -16,6 +16,10 @@ pub struct Args {
     /// Neighbourhood radius in δ.
     #[arg(long, default_value_t = defaults::sharpness_radius())]
     radius: f32,
+    /// Recompute the field near creases from each point's distance to the line where its two
+    /// faces meet (where the model gives at least 0.3).
+    #[arg(long)]
+    refine: bool,
 }
 
 /// Runs the `sharpness` stage; the output adds `sharpness`.
@@ -23,6 +27,7 @@ pub fn run(a: Args, progress: &Progress) -> Result<(), CliError> {
     let stage = Stage::Sharpness {
         model: a.model,
         radius: a.radius,
+        refine: a.refine,
     };
     a.io.apply(stage, progress)
 }

@@ -101,6 +101,13 @@ pub fn crease_of(s: &SheetScratch, p: Vec3, delta: f32, crease_cos: f32) -> Opti
     })
 }
 
+impl Crease {
+    /// The point's own sheet and the other one.
+    pub fn sheets(&self) -> (Sheet, Sheet) {
+        (self.own, self.other)
+    }
+}
+
 /// What edge placement reads: the smoothed cloud, the input it came from, each point's crease
 /// in the last sheets pass and its refit.
 pub struct Inputs<'a> {

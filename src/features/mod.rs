@@ -2,6 +2,7 @@
 //! what reads it (smoothing, segmentation, the edge graph). Imports `core` and `local` only.
 
 pub mod chains;
+pub mod crease_distance;
 pub mod edge_points;
 pub mod edges;
 pub mod field;
