@@ -33,25 +33,23 @@ const WEDGE_TOLERANCE: f32 = 0.1;
 /// A neighbour belongs to a face when it lies within this distance of the sheet's plane, in δ.
 const FACE_BAND: f32 = 1.0;
 
-/// Per-thread buffers.
-#[derive(Default)]
-struct Scratch {
-    sheets: SheetScratch,
-    nbrs: Vec<u32>,
+/// Whether a sample at `q` with normal `nq` belongs to the face through `at` with normal `n`:
+/// its normal within `FACE_COS` of the face's, and within `FACE_BAND`·δ of its plane (a parallel
+/// face nearby, the other level of a step, is another face).
+fn on_face(q: Vec3, nq: Vec3, at: Vec3, n: Vec3, delta: f32) -> bool {
+    nq.dot(n) > FACE_COS && n.dot(q - at).abs() < FACE_BAND * delta
 }
 
-/// A face refit on the neighbours (in `nbrs`) whose normals lie within `FACE_COS` of the
-/// sheet's and that lie within `FACE_BAND` of its plane (a parallel face nearby, the other
-/// level of a step, is another face): the foot of `p` on their plane, and its normal.
+/// A face refit on the neighbours (in `nbrs`) [`on_face`] of the sheet: the foot of `p` on
+/// their plane, and its normal.
 fn face(c: &Cloud, nbrs: &[u32], p: Vec3, sheet: &Sheet) -> Option<(Vec3, Vec3)> {
-    let n = sheet.normal;
-    let band = FACE_BAND * c.delta;
-    let (fc, positions, normals) = (FACE_COS, c.positions, c.normals);
+    let (n, at, delta) = (sheet.normal, sheet.foot, c.delta);
+    let (positions, normals) = (c.positions, c.normals);
     let items = nbrs
         .iter()
         .map(move |&j| (positions[j as usize], normals[j as usize]))
-        .filter(move |(q, nj)| nj.dot(n) > fc && n.dot(*q - sheet.foot).abs() < band)
-        .map(|(q, nj)| (q, nj, 1.0));
+        .filter(move |&(q, nq)| on_face(q, nq, at, n, delta))
+        .map(|(q, nq)| (q, nq, 1.0));
     // The plane of the face's positions: the normals of the points nearest the edge are
     // blended, and their mean would tilt it.
     (items.clone().count() >= MIN_FACE_POINTS).then(|| sheets::pca_plane(p, n, items))
@@ -59,26 +57,24 @@ fn face(c: &Cloud, nbrs: &[u32], p: Vec3, sheet: &Sheet) -> Option<(Vec3, Vec3)>
 
 /// The distance from point `i` to the crease of its two faces, in input units; `None` when
 /// it has no crease or its samples do not fit a wedge there.
-fn distance(c: &Cloud, i: usize, s: &mut Scratch) -> Option<f32> {
+fn distance(c: &Cloud, i: usize, s: &mut SheetScratch) -> Option<f32> {
     let p = c.positions[i];
-    let radius = RADIUS * c.delta;
-    sheets::fit(c, p, radius, false, &mut s.sheets);
-    let (a, b) = edge_points::crease_of(&s.sheets, p, c.delta, CREASE_COS)?.sheets();
-    c.tree.within_into(p, RADIUS * c.delta, &mut s.nbrs);
-    let (fa, na) = face(c, &s.nbrs, p, &a)?;
-    let (fb, nb) = face(c, &s.nbrs, p, &b)?;
+    sheets::fit(c, p, RADIUS * c.delta, false, s);
+    let (a, b) = edge_points::crease_of(s, p, c.delta, CREASE_COS)?.sheets();
+    let nbrs = s.neighbours();
+    let (fa, na) = face(c, nbrs, p, &a)?;
+    let (fb, nb) = face(c, nbrs, p, &b)?;
     let x = sheets::plane_crease(fa, na, fb, nb, p, CREASE_COS)?;
     // The wedge test: the samples near the crease lie as close to the nearer face as the
     // faces' own samples lie to theirs (their noise), within `WEDGE_TOLERANCE`.
-    let (fc, band) = (FACE_COS, FACE_BAND * c.delta);
     let (mut near, mut n_near, mut own, mut n_own) = (0.0f32, 0usize, 0.0f32, 0usize);
-    for &j in &s.nbrs {
-        let (q, nj) = (c.positions[j as usize], c.normals[j as usize]);
+    for &j in nbrs {
+        let (q, nq) = (c.positions[j as usize], c.normals[j as usize]);
         let (da, db) = (na.dot(q - fa).abs(), nb.dot(q - fb).abs());
         if q.distance(x) < WEDGE_RADIUS * c.delta {
             near += da.min(db);
             n_near += 1;
-        } else if (nj.dot(na) > fc && da < band) || (nj.dot(nb) > fc && db < band) {
+        } else if on_face(q, nq, fa, na, c.delta) || on_face(q, nq, fb, nb, c.delta) {
             own += da.min(db);
             n_own += 1;
         }
@@ -94,7 +90,7 @@ fn distance(c: &Cloud, i: usize, s: &mut Scratch) -> Option<f32> {
 pub fn refine(c: &Cloud, field: &[f32], gate: f32, progress: &Progress) -> Vec<f32> {
     let four_delta = 4.0 * c.delta;
     progress.map_indexed(field.len(), "crease distance", |i| {
-        thread_local!(static S: std::cell::RefCell<Scratch> = std::cell::RefCell::new(Scratch::default()));
+        thread_local!(static S: std::cell::RefCell<SheetScratch> = std::cell::RefCell::new(SheetScratch::default()));
         let v = field[i];
         if v < gate {
             return v;
@@ -112,7 +108,7 @@ mod tests {
     use crate::core::spatial::{delta, KdTree};
 
     /// Samples of the 90° ridge z = 0 (x < 0) ∪ x = 0 (z < 0) on a jittered grid of spacing h,
-    /// `noise` along the normals; and a fillet of radius `fillet` in place of the edge.
+    /// with a fillet of radius `fillet` (0: none) in place of the edge.
     fn ridge(h: f32, fillet: f32) -> Vec<Vec3> {
         let jitter = |i: i32, j: i32| ((i * 7919 + j * 104_729) % 1000) as f32 / 1000.0 - 0.5;
         let mut p = Vec::new();

@@ -638,6 +638,13 @@ pub(crate) fn pca_plane(
     (p - n * n.dot(p - c), n)
 }
 
+impl SheetScratch {
+    /// The neighbours the last [`fit`] read: every point within its radius.
+    pub fn neighbours(&self) -> &[u32] {
+        &self.nbrs
+    }
+}
+
 /// Index of the sheet nearest to `p`, if any.
 pub fn nearest(sheets: &[Sheet], p: Vec3) -> Option<usize> {
     (0..sheets.len()).min_by(|&a, &b| {
