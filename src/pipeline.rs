@@ -109,7 +109,7 @@ pub enum Stage {
         #[serde(default = "defaults::sharpness_radius")]
         radius: f32,
         /// Recompute the field where it is at least 0.3 from each point's distance to the
-        /// line where its two faces meet (`crease_distance`); off by default.
+        /// crease of its two faces, across its own face (`crease_distance`); off by default.
         #[serde(default)]
         refine: bool,
     },

@@ -16,8 +16,8 @@ pub struct Args {
     /// Neighbourhood radius in δ.
     #[arg(long, default_value_t = defaults::sharpness_radius())]
     radius: f32,
-    /// Recompute the field near creases from each point's distance to the line where its two
-    /// faces meet (where the model gives at least 0.3).
+    /// Recompute the field near creases from each point's distance to the crease of its two
+    /// faces, across its own face (where the model gives at least 0.3).
     #[arg(long)]
     refine: bool,
 }

@@ -80,6 +80,45 @@ pub fn delta(positions: &[Vec3], tree: &KdTree) -> f32 {
     *m
 }
 
+/// Neighbours searched for the tangential nearest neighbour: at 1.5δ of noise along the
+/// normals the nearest point across the surface is usually the 3rd–10th nearest in space.
+const TANGENTIAL_K: usize = 16;
+/// Points sampled for [`tangential_delta`]: a median of this many is stable to well under 1%.
+const TANGENTIAL_SAMPLES: usize = 20_000;
+
+/// δ of the surface the points sample, robust to noise along the normals: the median over
+/// (up to 20,000 evenly strided) points of the distance to the nearest neighbour measured in
+/// the point's tangent plane. Noise inflates [`delta`] (by about 1.6× at 1.5δ along the
+/// normals) but moves no point across the surface (input units).
+pub fn tangential_delta(positions: &[Vec3], normals: &[Vec3], tree: &KdTree) -> f32 {
+    if positions.len() < 2 || normals.len() != positions.len() {
+        return delta(positions, tree);
+    }
+    let stride = positions.len().div_ceil(TANGENTIAL_SAMPLES);
+    let mut d: Vec<f32> = (0..positions.len())
+        .into_par_iter()
+        .step_by(stride)
+        .map(|i| {
+            let (p, n) = (positions[i], normals[i]);
+            tree.knn(p, TANGENTIAL_K + 1)
+                .iter()
+                .filter(|r| r.0 as usize != i)
+                .map(|r| {
+                    let v = positions[r.0 as usize] - p;
+                    (v - n * n.dot(v)).length()
+                })
+                .fold(f32::INFINITY, f32::min)
+        })
+        .filter(|d| d.is_finite())
+        .collect();
+    if d.is_empty() {
+        return delta(positions, tree);
+    }
+    let mid = d.len() / 2;
+    let (_, m, _) = d.select_nth_unstable_by(mid, |a, b| a.total_cmp(b));
+    *m
+}
+
 /// Per vertex of a graph of `n` vertices and `edges`, the label of its connected component
 /// (the index of one of its vertices).
 pub fn components(n: usize, edges: impl IntoIterator<Item = [u32; 2]>) -> Vec<u32> {
@@ -218,6 +257,36 @@ mod tests {
             .collect();
         let t = KdTree::new(&pts);
         assert!((delta(&pts, &t) - 0.5).abs() < 1e-6);
+    }
+
+    #[test]
+    fn tangential_delta_of_a_noisy_plane_is_the_clean_spacing() {
+        use rand::{Rng, SeedableRng};
+        use rand_distr::Distribution;
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(7);
+        let clean: Vec<Vec3> = (0..20_000)
+            .map(|_| Vec3::new(rng.random::<f32>() * 50.0, rng.random::<f32>() * 50.0, 0.0))
+            .collect();
+        let d_clean = delta(&clean, &KdTree::new(&clean));
+        // 1.5δ of noise along the plane's normal.
+        let noise = rand_distr::Normal::new(0.0f32, 1.5 * d_clean).expect("σ > 0");
+        let pts: Vec<Vec3> = clean
+            .iter()
+            .map(|&q| q + Vec3::Z * noise.sample(&mut rng))
+            .collect();
+        let t = KdTree::new(&pts);
+        let normals = vec![Vec3::Z; pts.len()];
+        let (plain, tangential) = (delta(&pts, &t), tangential_delta(&pts, &normals, &t));
+        assert!(
+            plain > 1.3 * d_clean,
+            "noise inflates the plain δ: {plain} vs {d_clean}"
+        );
+        assert!(
+            (tangential / d_clean - 1.0).abs() < 0.03,
+            "tangential δ {tangential} vs {d_clean}"
+        );
+        // Without normals it is the plain δ.
+        assert_eq!(tangential_delta(&pts, &[], &t), plain);
     }
 
     #[test]

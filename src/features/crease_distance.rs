@@ -1,15 +1,16 @@
 //! The sharpness field near creases, from geometry. Where the network puts an edge near a
-//! point, the two faces of its neighbourhood (its sheets, each refit on the neighbours whose
-//! normals lie within `FACE_COS` of it) meet on a line; the point's distance d to that line
-//! gives s = max(0, 1 − d/4δ). The network tells edges from fillets and noise, and the planes
-//! place the edge to a fraction of δ, where the network's own estimate of d spreads by about
-//! a δ (docs/results.md, "Crease distance").
+//! point, the two faces of its neighbourhood (its sheets, refit on the positions of their
+//! samples) meet on a crease; the point's distance d to it across its own face gives
+//! s = max(0, 1 − d/4δ). The network tells edges from fillets and noise, and the faces place
+//! the edge to a fraction of δ, where the network's own estimate of d spreads by about a δ
+//! (docs/results.md, "Crease distance").
 
 use glam::Vec3;
 
 use crate::core::progress::Progress;
+use crate::core::spatial;
 use crate::features::edge_points;
-use crate::features::sheets::{self, Sheet, SheetScratch};
+use crate::features::sheets::{self, Jet, Sheet, SheetScratch};
 use crate::local::representation::Cloud;
 
 /// Field value at or above which a point's s is recomputed from its crease.
@@ -18,10 +19,10 @@ pub const DEFAULT_GATE: f32 = 0.3;
 pub const RADIUS: f32 = 12.0;
 /// Faces meeting at more than 30° (this cosine) make a crease, as the ground truth counts.
 const CREASE_COS: f32 = 0.866;
-/// A neighbour belongs to a face when its normal lies within 12° of the face's (this cosine):
-/// PCA normals blend across an edge, and the blended ones would tilt the face toward it.
+/// A neighbour belongs to a first face when its normal lies within 12° of the sheet's (this
+/// cosine): PCA normals blend across an edge, and the blended ones would tilt the face.
 const FACE_COS: f32 = 0.978;
-/// Fewest neighbours a refit face needs.
+/// Fewest samples a face needs.
 const MIN_FACE_POINTS: usize = 6;
 /// The wedge test reads the samples within this distance of the crease point, in δ.
 const WEDGE_RADIUS: f32 = 2.0;
@@ -29,20 +30,30 @@ const WEDGE_RADIUS: f32 = 2.0;
 /// mean distance to theirs (the noise), in δ: a fillet's samples stand off both faces near the
 /// virtual crease, a sharp edge's do not.
 const WEDGE_TOLERANCE: f32 = 0.1;
-
-/// A neighbour belongs to a face when it lies within this distance of the sheet's plane, in δ.
+/// A neighbour belongs to a first face when it lies within this distance of the sheet's
+/// plane, in δ (a parallel face nearby, the other level of a step, is another face); the
+/// refit's band is never narrower.
 const FACE_BAND: f32 = 1.0;
+/// Alternations of the faces' refit.
+const REFIT_ITERATIONS: usize = 3;
+/// Offsets beyond this, in δ, are other surfaces, not noise, when the faces' noise is measured.
+const NOISE_CAP: f32 = 4.0;
+/// The refit's band, in standard deviations of the faces' noise.
+const BAND_SIGMAS: f32 = 2.5;
+/// The F statistic the faces' curvature must pass to bend them (as the smoothing's refit).
+const JET_F: f64 = 10.0;
+/// Steps of the alternating projection onto the two faces' surfaces.
+const CREASE_STEPS: usize = 4;
 
-/// Whether a sample at `q` with normal `nq` belongs to the face through `at` with normal `n`:
-/// its normal within `FACE_COS` of the face's, and within `FACE_BAND`·δ of its plane (a parallel
-/// face nearby, the other level of a step, is another face).
+/// Whether a sample at `q` with normal `nq` belongs to the first face through `at` with
+/// normal `n`: its normal within `FACE_COS` of the face's, and within `FACE_BAND`·δ of its plane.
 fn on_face(q: Vec3, nq: Vec3, at: Vec3, n: Vec3, delta: f32) -> bool {
     nq.dot(n) > FACE_COS && n.dot(q - at).abs() < FACE_BAND * delta
 }
 
-/// A face refit on the neighbours (in `nbrs`) [`on_face`] of the sheet: the foot of `p` on
-/// their plane, and its normal.
-fn face(c: &Cloud, nbrs: &[u32], p: Vec3, sheet: &Sheet) -> Option<(Vec3, Vec3)> {
+/// A first face from the neighbours (in `nbrs`) [`on_face`] of the sheet: the PCA plane of
+/// their positions (the normals nearest the edge are blended, and their mean would tilt it).
+fn face(c: &Cloud, nbrs: &[u32], p: Vec3, sheet: &Sheet) -> Option<Face> {
     let (n, at, delta) = (sheet.normal, sheet.foot, c.delta);
     let (positions, normals) = (c.positions, c.normals);
     let items = nbrs
@@ -50,9 +61,218 @@ fn face(c: &Cloud, nbrs: &[u32], p: Vec3, sheet: &Sheet) -> Option<(Vec3, Vec3)>
         .map(move |&j| (positions[j as usize], normals[j as usize]))
         .filter(move |&(q, nq)| on_face(q, nq, at, n, delta))
         .map(|(q, nq)| (q, nq, 1.0));
-    // The plane of the face's positions: the normals of the points nearest the edge are
-    // blended, and their mean would tilt it.
-    (items.clone().count() >= MIN_FACE_POINTS).then(|| sheets::pca_plane(p, n, items))
+    let (count, sum) = items
+        .clone()
+        .fold((0usize, Vec3::ZERO), |(k, s), (q, _, _)| (k + 1, s + q));
+    (count >= MIN_FACE_POINTS).then(|| {
+        let (at, n) = sheets::pca_plane(p, n, items);
+        Face {
+            at,
+            n,
+            centroid: sum / count as f32,
+        }
+    })
+}
+
+/// One face of a crease: a point on its plane, its unit normal, and the centroid of its samples
+/// (which side of the crease the face lies on).
+#[derive(Clone, Copy)]
+struct Face {
+    at: Vec3,
+    n: Vec3,
+    centroid: Vec3,
+}
+
+impl Face {
+    /// `q`'s coordinate across the face from the crease through `x` along `t` (negative
+    /// beyond the crease) and its distance to the face's half-plane.
+    fn coords(&self, q: Vec3, x: Vec3, t: Vec3) -> (f32, f32) {
+        let mut u = t.cross(self.n);
+        if u.dot(self.centroid - x) < 0.0 {
+            u = -u;
+        }
+        let (across, off) = (u.dot(q - x), self.n.dot(q - self.at).abs());
+        (
+            across,
+            if across >= 0.0 {
+                off
+            } else {
+                off.hypot(across)
+            },
+        )
+    }
+}
+
+/// Which of the two faces `q` lies nearer to (0 or 1), its coordinate across that face and its
+/// distance to it.
+fn nearer(faces: &[Face; 2], q: Vec3, x: Vec3, t: Vec3) -> (usize, f32, f32) {
+    let (a, b) = (faces[0].coords(q, x, t), faces[1].coords(q, x, t));
+    if a.1 <= b.1 {
+        (0, a.0, a.1)
+    } else {
+        (1, b.0, b.1)
+    }
+}
+
+/// The crease direction of two faces.
+fn direction(faces: &[Face; 2]) -> Vec3 {
+    faces[0].n.cross(faces[1].n).normalize_or_zero()
+}
+
+/// The point nearest `p` where the two faces' planes meet.
+fn plane_crease(faces: &[Face; 2], p: Vec3) -> Option<Vec3> {
+    let [a, b] = faces;
+    sheets::plane_crease(a.at, a.n, b.at, b.n, p, CREASE_COS)
+}
+
+/// The samples (of `nbrs`) of face `which`: nearer to it than to the other, within `band` of
+/// its plane, and more than `band` across it from the crease `x`: nearer the crease, noise
+/// lets the two faces' samples trade places, and the trade pulls both faces outward.
+fn members<'a>(
+    positions: &'a [Vec3],
+    nbrs: &'a [u32],
+    faces: [Face; 2],
+    x: Vec3,
+    band: f32,
+    which: usize,
+) -> impl Iterator<Item = (Vec3, Vec3, f32)> + Clone + 'a {
+    let t = direction(&faces);
+    nbrs.iter()
+        .map(move |&j| positions[j as usize])
+        .filter(move |&q| {
+            let (w, across, off) = nearer(&faces, q, x, t);
+            w == which && off < band && across > band
+        })
+        .map(|q| (q, Vec3::ZERO, 1.0))
+}
+
+/// The two faces of a point's crease, refit on their samples' positions.
+struct Fit {
+    /// The faces' tangent planes at the crease point.
+    faces: [Face; 2],
+    /// The faces' surfaces (planes where their curvature is not significant).
+    jets: [Jet; 2],
+    /// The crease point nearest the point.
+    x: Vec3,
+    /// The noise along the faces' normals (input units).
+    sigma: f32,
+}
+
+/// The faces refit by alternation from the `first` ones: every neighbour joins the face it is
+/// nearer to ([`members`], band `BAND_SIGMAS` times the noise the faces show, at least
+/// `FACE_BAND`·δ) and each face becomes the PCA plane of its samples; then each becomes the
+/// quadric of its samples, and the crease the nearest point where the two meet. Noise blurs
+/// the normals that chose the first faces; the positions do not depend on them. `None` when
+/// the faces stop making a crease.
+fn refit(c: &Cloud, nbrs: &[u32], p: Vec3, mut faces: [Face; 2]) -> Option<Fit> {
+    let positions = c.positions;
+    let mut x = plane_crease(&faces, p)?;
+    let (mut sigma, mut band) = (0.0, 0.0);
+    for _ in 0..REFIT_ITERATIONS {
+        let t = direction(&faces);
+        let (mut sum, mut k) = (0.0f32, 0usize);
+        for &j in nbrs {
+            let off = nearer(&faces, positions[j as usize], x, t).2;
+            if off < NOISE_CAP * c.delta {
+                sum += off;
+                k += 1;
+            }
+        }
+        // The mean |offset| of a normal distribution is 0.8σ.
+        sigma = sum / k.max(1) as f32 / 0.8;
+        band = (BAND_SIGMAS * sigma).max(FACE_BAND * c.delta);
+        let old = faces;
+        for (which, face) in faces.iter_mut().enumerate() {
+            let items = members(positions, nbrs, old, x, band, which);
+            let (count, sum) = items
+                .clone()
+                .fold((0usize, Vec3::ZERO), |(k, s), (q, _, _)| (k + 1, s + q));
+            if count < MIN_FACE_POINTS {
+                return None;
+            }
+            let (at, n) = sheets::pca_plane(p, face.n, items);
+            *face = Face {
+                at,
+                n,
+                centroid: sum / count as f32,
+            };
+        }
+        x = plane_crease(&faces, p)?;
+    }
+    // Curved faces (a hole's wall, a revolved part) stand off their planes near the crease.
+    let jet = |which: usize| {
+        let items = members(positions, nbrs, faces, x, band, which);
+        sheets::fit_jet(faces[which].at, faces[which].n, items, JET_F)
+    };
+    let jets = [jet(0)?, jet(1)?];
+    for _ in 0..CREASE_STEPS {
+        let ((fa, na), (fb, nb)) = (jets[0].under(x), jets[1].under(x));
+        x = sheets::plane_crease(fa, na, fb, nb, x, CREASE_COS)?;
+    }
+    for (face, jet) in faces.iter_mut().zip(&jets) {
+        let (at, n) = jet.under(x);
+        face.at = at;
+        face.n = if n.dot(face.n) < 0.0 { -n } else { n };
+    }
+    Some(Fit {
+        faces,
+        jets,
+        x,
+        sigma,
+    })
+}
+
+impl Fit {
+    /// The wedge test: the samples within `WEDGE_RADIUS` of the crease point lie as close to
+    /// the nearer face as the faces' own samples lie to theirs (their noise), within
+    /// `WEDGE_TOLERANCE`.
+    fn wedge_fits(&self, c: &Cloud, nbrs: &[u32]) -> bool {
+        let [a, b] = self.faces;
+        let (mut near, mut n_near, mut own, mut n_own) = (0.0f32, 0usize, 0.0f32, 0usize);
+        for &j in nbrs {
+            let (q, nq) = (c.positions[j as usize], c.normals[j as usize]);
+            let off = self.jets[0]
+                .residual(q)
+                .abs()
+                .min(self.jets[1].residual(q).abs());
+            if q.distance(self.x) < WEDGE_RADIUS * c.delta {
+                near += off;
+                n_near += 1;
+            } else if on_face(q, nq, a.at, a.n, c.delta) || on_face(q, nq, b.at, b.n, c.delta) {
+                own += off;
+                n_own += 1;
+            }
+        }
+        let noise = own / n_own.max(1) as f32;
+        n_near == 0 || near / (n_near as f32) < noise + WEDGE_TOLERANCE * c.delta
+    }
+
+    /// The distance of `p` to the crease across the face it lies on: noise moves a point along
+    /// its face's normal, so its offset from its own face is the noise and its coordinate
+    /// across the face is its distance to the edge. Where `p` lies on the side of both faces,
+    /// the mean of the two coordinates weighted by how likely each offset is under the noise;
+    /// on one side, that face's; on neither, the distance to the crease point.
+    fn along_face(&self, p: Vec3) -> f32 {
+        let (x, t) = (self.x, direction(&self.faces));
+        let (a, b) = (self.faces[0].coords(p, x, t), self.faces[1].coords(p, x, t));
+        match (a.0 >= 0.0, b.0 >= 0.0) {
+            (true, true) => {
+                let z = (a.1 * a.1 - b.1 * b.1) / (2.0 * self.sigma * self.sigma);
+                // On clean input σ is tiny and the nearer face takes all the weight.
+                let wa = if z.is_finite() {
+                    1.0 / (1.0 + z.clamp(-60.0, 60.0).exp())
+                } else if a.1 <= b.1 {
+                    1.0
+                } else {
+                    0.0
+                };
+                wa * a.0 + (1.0 - wa) * b.0
+            }
+            (true, false) => a.0,
+            (false, true) => b.0,
+            (false, false) => x.distance(p),
+        }
+    }
 }
 
 /// The distance from point `i` to the crease of its two faces, in input units; `None` when
@@ -62,33 +282,18 @@ fn distance(c: &Cloud, i: usize, s: &mut SheetScratch) -> Option<f32> {
     sheets::fit(c, p, RADIUS * c.delta, false, s);
     let (a, b) = edge_points::crease_of(s, p, c.delta, CREASE_COS)?.sheets();
     let nbrs = s.neighbours();
-    let (fa, na) = face(c, nbrs, p, &a)?;
-    let (fb, nb) = face(c, nbrs, p, &b)?;
-    let x = sheets::plane_crease(fa, na, fb, nb, p, CREASE_COS)?;
-    // The wedge test: the samples near the crease lie as close to the nearer face as the
-    // faces' own samples lie to theirs (their noise), within `WEDGE_TOLERANCE`.
-    let (mut near, mut n_near, mut own, mut n_own) = (0.0f32, 0usize, 0.0f32, 0usize);
-    for &j in nbrs {
-        let (q, nq) = (c.positions[j as usize], c.normals[j as usize]);
-        let (da, db) = (na.dot(q - fa).abs(), nb.dot(q - fb).abs());
-        if q.distance(x) < WEDGE_RADIUS * c.delta {
-            near += da.min(db);
-            n_near += 1;
-        } else if on_face(q, nq, fa, na, c.delta) || on_face(q, nq, fb, nb, c.delta) {
-            own += da.min(db);
-            n_own += 1;
-        }
-    }
-    let noise = own / n_own.max(1) as f32;
-    let fits = n_near == 0 || near / (n_near as f32) < noise + WEDGE_TOLERANCE * c.delta;
-    fits.then(|| x.distance(p))
+    let first = [face(c, nbrs, p, &a)?, face(c, nbrs, p, &b)?];
+    let fit = refit(c, nbrs, p, first)?;
+    fit.wedge_fits(c, nbrs).then(|| fit.along_face(p))
 }
 
 /// `field` (one value per point of `c`) with every value at or above `gate` replaced by
-/// max(0, 1 − d/4δ), d the point's distance to the crease of its two faces; values below the
-/// gate, and points without a crease that fits, keep the network's value.
+/// max(0, 1 − d/4δ), d the point's distance to the crease of its two faces and δ the
+/// tangential one ([`spatial::tangential_delta`]: noise along the normals does not change the
+/// surface's sampling); values below the gate, and points without a crease that fits, keep
+/// the network's value.
 pub fn refine(c: &Cloud, field: &[f32], gate: f32, progress: &Progress) -> Vec<f32> {
-    let four_delta = 4.0 * c.delta;
+    let four_delta = 4.0 * spatial::tangential_delta(c.positions, c.normals, c.tree);
     progress.map_indexed(field.len(), "crease distance", |i| {
         thread_local!(static S: std::cell::RefCell<SheetScratch> = std::cell::RefCell::new(SheetScratch::default()));
         let v = field[i];
@@ -193,5 +398,51 @@ mod tests {
             "{moved} of {} points took a crease on a fillet",
             s.len()
         );
+    }
+
+    /// The ridge with noise of `sigma` along the faces' normals, and its clean samples.
+    fn noisy_ridge(h: f32, sigma: f32, seed: u64) -> (Vec<Vec3>, Vec<Vec3>) {
+        use rand::SeedableRng;
+        use rand_distr::Distribution;
+        let clean = ridge(h, 0.0);
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(seed);
+        let noise = rand_distr::Normal::new(0.0f32, sigma).expect("σ > 0");
+        let noisy = clean
+            .iter()
+            .map(|&q| {
+                let e = noise.sample(&mut rng);
+                q + if q.z == 0.0 { Vec3::Z * e } else { Vec3::X * e }
+            })
+            .collect();
+        (clean, noisy)
+    }
+
+    #[test]
+    fn at_noise_the_distance_is_read_across_the_points_own_face() {
+        let h = 0.01;
+        let d_clean = {
+            let clean = ridge(h, 0.0);
+            delta(&clean, &KdTree::new(&clean))
+        };
+        let (clean, noisy) = noisy_ridge(h, 1.5 * d_clean, 3);
+        let (s, _) = refined(&noisy);
+        let (mut sharp, mut found, mut far, mut false_pos) = (0, 0, 0, 0);
+        for (q, v) in clean.iter().zip(&s) {
+            let d = (q.x * q.x + q.z * q.z).sqrt() / d_clean;
+            if q.y.abs() > 0.6 {
+                continue;
+            }
+            if d < 1.0 {
+                sharp += 1;
+                found += (*v >= 0.75) as usize;
+            } else if (2.0..4.0).contains(&d) {
+                far += 1;
+                false_pos += (*v >= 0.75) as usize;
+            }
+        }
+        let (recall, fpr) = (found as f32 / sharp as f32, false_pos as f32 / far as f32);
+        assert!(sharp > 150 && far > 300, "{sharp} {far}");
+        assert!(recall > 0.5, "recall {recall} of the points within 1δ");
+        assert!(fpr < 0.05, "{fpr} of the points 2–4δ away read as sharp");
     }
 }
