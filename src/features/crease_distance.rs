@@ -42,8 +42,6 @@ const NOISE_CAP: f32 = 4.0;
 const BAND_SIGMAS: f32 = 2.5;
 /// The F statistic the faces' curvature must pass to bend them (as the smoothing's refit).
 const JET_F: f64 = 10.0;
-/// Steps of the alternating projection onto the two faces' surfaces.
-const CREASE_STEPS: usize = 4;
 
 /// Whether a sample at `q` with normal `nq` belongs to the first face through `at` with
 /// normal `n`: its normal within `FACE_COS` of the face's, and within `FACE_BAND`·δ of its plane.
@@ -61,17 +59,7 @@ fn face(c: &Cloud, nbrs: &[u32], p: Vec3, sheet: &Sheet) -> Option<Face> {
         .map(move |&j| (positions[j as usize], normals[j as usize]))
         .filter(move |&(q, nq)| on_face(q, nq, at, n, delta))
         .map(|(q, nq)| (q, nq, 1.0));
-    let (count, sum) = items
-        .clone()
-        .fold((0usize, Vec3::ZERO), |(k, s), (q, _, _)| (k + 1, s + q));
-    (count >= MIN_FACE_POINTS).then(|| {
-        let (at, n) = sheets::pca_plane(p, n, items);
-        Face {
-            at,
-            n,
-            centroid: sum / count as f32,
-        }
-    })
+    Face::fit(p, n, items)
 }
 
 /// One face of a crease: a point on its plane, its unit normal, and the centroid of its samples
@@ -84,6 +72,26 @@ struct Face {
 }
 
 impl Face {
+    /// The PCA plane of the samples `items` (its normal turned toward `n`, its point the foot
+    /// of `p`) and their centroid; `None` under `MIN_FACE_POINTS` samples.
+    fn fit(
+        p: Vec3,
+        n: Vec3,
+        items: impl Iterator<Item = (Vec3, Vec3, f32)> + Clone,
+    ) -> Option<Face> {
+        let (count, sum) = items
+            .clone()
+            .fold((0usize, Vec3::ZERO), |(k, s), (q, _, _)| (k + 1, s + q));
+        (count >= MIN_FACE_POINTS).then(|| {
+            let (at, n) = sheets::pca_plane(p, n, items);
+            Face {
+                at,
+                n,
+                centroid: sum / count as f32,
+            }
+        })
+    }
+
     /// `q`'s coordinate across the face from the crease through `x` along `t` (negative
     /// beyond the crease) and its distance to the face's half-plane.
     fn coords(&self, q: Vec3, x: Vec3, t: Vec3) -> (f32, f32) {
@@ -183,19 +191,7 @@ fn refit(c: &Cloud, nbrs: &[u32], p: Vec3, mut faces: [Face; 2]) -> Option<Fit> 
         band = (BAND_SIGMAS * sigma).max(FACE_BAND * c.delta);
         let old = faces;
         for (which, face) in faces.iter_mut().enumerate() {
-            let items = members(positions, nbrs, old, x, band, which);
-            let (count, sum) = items
-                .clone()
-                .fold((0usize, Vec3::ZERO), |(k, s), (q, _, _)| (k + 1, s + q));
-            if count < MIN_FACE_POINTS {
-                return None;
-            }
-            let (at, n) = sheets::pca_plane(p, face.n, items);
-            *face = Face {
-                at,
-                n,
-                centroid: sum / count as f32,
-            };
+            *face = Face::fit(p, face.n, members(positions, nbrs, old, x, band, which))?;
         }
         x = plane_crease(&faces, p)?;
     }
@@ -205,10 +201,7 @@ fn refit(c: &Cloud, nbrs: &[u32], p: Vec3, mut faces: [Face; 2]) -> Option<Fit> 
         sheets::fit_jet(faces[which].at, faces[which].n, items, JET_F)
     };
     let jets = [jet(0)?, jet(1)?];
-    for _ in 0..CREASE_STEPS {
-        let ((fa, na), (fb, nb)) = (jets[0].under(x), jets[1].under(x));
-        x = sheets::plane_crease(fa, na, fb, nb, x, CREASE_COS)?;
-    }
+    x = sheets::jet_crease(&jets[0], &jets[1], x, CREASE_COS)?;
     for (face, jet) in faces.iter_mut().zip(&jets) {
         let (at, n) = jet.under(x);
         face.at = at;

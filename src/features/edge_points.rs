@@ -63,9 +63,6 @@ const TEST_Z: f32 = 2.0;
 /// before, and the coverage measured within 1δ barely moves (docs/results.md).
 const SPACING: f32 = 0.5;
 
-/// Steps of the alternating projection onto two faces' surfaces.
-const CREASE_STEPS: usize = 4;
-
 /// A point's two sheets at a crease, from a sheets pass: its own (the nearest) and the nearest
 /// other within `BAND` that meets it at a crease, with the side each lies on of the other.
 #[derive(Debug, Clone, Copy)]
@@ -156,7 +153,7 @@ pub fn place(v: &Inputs, crease_cos: f32, progress: &Progress) -> Vec<(Vec3, Vec
             });
             let other_face = other_face(v, x0, other.normal, nbrs)
                 .unwrap_or((Jet::plane(other.foot, other.normal), f32::NAN));
-            let x = crease(&own_face.0, &other_face.0, x0, crease_cos)?;
+            let x = sheets::jet_crease(&own_face.0, &other_face.0, x0, crease_cos)?;
             if x.distance(p) > TRAVEL * delta {
                 return None;
             }
@@ -267,15 +264,6 @@ fn other_face(v: &Inputs, x: Vec3, normal: Vec3, nbrs: &mut Vec<u32>) -> Option<
 /// The point nearest to `p` where the surfaces of faces `a` and `b` meet, found from their
 /// tangent planes by alternating projection; `None` when the planes are within `min_angle_cos`
 /// of parallel on the way.
-fn crease(a: &Jet, b: &Jet, p: Vec3, min_angle_cos: f32) -> Option<Vec3> {
-    let mut x = p;
-    for _ in 0..CREASE_STEPS {
-        let ((fa, na), (fb, nb)) = (a.under(x), b.under(x));
-        x = sheets::plane_crease(fa, na, fb, nb, x, min_angle_cos)?;
-    }
-    x.is_finite().then_some(x)
-}
-
 /// Two faces meeting at a crease point, each kept on its side of the other.
 struct Wedge {
     faces: [Jet; 2],

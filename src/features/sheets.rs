@@ -655,6 +655,21 @@ pub fn nearest(sheets: &[Sheet], p: Vec3) -> Option<usize> {
     })
 }
 
+/// Steps of the alternating projection onto two jets in [`jet_crease`].
+const JET_CREASE_STEPS: usize = 4;
+
+/// A point near `p` where the surfaces of jets `a` and `b` meet: the crease of their tangent
+/// planes under the last estimate, a few times over; `None` when those planes are within
+/// `min_angle_cos` of parallel.
+pub(crate) fn jet_crease(a: &Jet, b: &Jet, p: Vec3, min_angle_cos: f32) -> Option<Vec3> {
+    let mut x = p;
+    for _ in 0..JET_CREASE_STEPS {
+        let ((fa, na), (fb, nb)) = (a.under(x), b.under(x));
+        x = plane_crease(fa, na, fb, nb, x, min_angle_cos)?;
+    }
+    x.is_finite().then_some(x)
+}
+
 /// The point nearest to `p` on the line where the tangent planes of sheets `a` and `b` meet;
 /// `None` when they are within `min_angle_cos` of parallel.
 pub fn crease_point(a: &Sheet, b: &Sheet, p: Vec3, min_angle_cos: f32) -> Option<Vec3> {
