@@ -4,23 +4,27 @@
 //! length within 2δ of the graph). δ is that of the clean samples. Each cloud is scored with
 //! the CNN sharpness field and, as a reference, with the exact ground truth.
 //!
-//! A third row per cloud scores the graph `chains::link` makes of the edge points that the
-//! default smoothing (sheets) places; `--points-only` runs that row alone.
+//! The graph is scored as the `edges` stage builds it: `creases` (the default smoothing's edge
+//! points linked) and `trace` (Algorithm 5) on the model's field and on the exact one.
+//! `--parts N` scores the first N generated parts of the folder (exact curves) instead of the
+//! repo's meshes; `--graphs-only` skips segmentation; `--model NAME[+refine]` picks the field.
 //!
-//! `cargo run --release --example eval_features -- ../shared/data/meshes [points] [--points-only]`
+//! `cargo run --release --example eval_features -- ../shared/data/meshes [points] [--parts N]
+//! [--graphs-only] [--model NAME[+refine]]`
 
 use std::collections::HashMap;
 use std::path::Path;
 
-use crease::core::cloud::AttrData;
+use crease::core::cloud::{AttrData, PointCloud};
 use crease::core::mesh::TriMesh;
 use crease::core::progress::Progress;
 use crease::core::sampling::{self, SampleMethod};
 use crease::core::spatial::{delta, KdTree};
+use crease::data::dataset;
 use crease::data::synth::{self, Feature};
-use crease::features::chains;
-use crease::features::edges::EdgeGraph;
+use crease::features::edges::{self, EdgeGraph};
 use crease::features::segment::SegmentMethod;
+use crease::features::sharpness;
 use crease::pipeline::{self, Stage};
 use glam::Vec3;
 
@@ -124,49 +128,85 @@ fn graph_scores(g: &EdgeGraph, feats: &[Feature], d: f32) -> (f32, f32) {
     )
 }
 
-/// The graph `chains::link` makes of the edge points of the default smoothing of `c`:
-/// ((vertices, corners), precision within 1δ, coverage within 2δ).
-fn edge_point_graph(
-    c: &crease::core::cloud::PointCloud,
+/// The graph of the `edges` stage with `method` on `c` (its own field, if any, else `model`):
+/// (vertices, corners, precision within 1δ, coverage within 2δ).
+fn stage_graph(
+    c: &PointCloud,
+    method: edges::EdgeMethod,
+    model: &str,
     feats: &[Feature],
     d: f32,
     progress: &Progress,
-) -> ((usize, usize), f32, f32) {
-    let sm = Stage::default_of("smooth").expect("smooth stage");
-    let out = pipeline::run(c.clone(), &[sm], progress)
-        .expect("smooth")
-        .cloud;
-    let e = out.attribute("edge").expect("edge attribute");
-    let nrm = out.normals.as_ref().expect("normals");
-    let (pts, ns): (Vec<Vec3>, Vec<Vec3>) = (0..out.len())
-        .filter(|&i| e.get_f32(i) > 0.5)
-        .map(|i| (out.positions[i], nrm[i]))
-        .unzip();
-    let din = delta(&c.positions, &KdTree::new(&c.positions));
-    let g = chains::link(&pts, &ns, din);
+) -> (usize, usize, f32, f32) {
+    let stage = Stage::Edges {
+        method,
+        step: edges::DEFAULT_STEP,
+        threshold: edges::DEFAULT_THRESHOLD,
+        model: model.into(),
+    };
+    let g = pipeline::run(c.clone(), &[stage], progress)
+        .expect("edges")
+        .graph
+        .expect("graph");
     let (prec, cov) = graph_scores(&g, feats, d);
     let corners = g.corner.iter().filter(|&&c| c).count();
-    ((g.points.len(), corners), prec, cov)
+    (g.points.len(), corners, prec, cov)
 }
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
-    let points_only = args.iter().any(|a| a == "--points-only");
+    let flag = |name: &str| {
+        args.iter()
+            .position(|a| a == name)
+            .and_then(|i| args.get(i + 1))
+            .map(String::as_str)
+    };
+    let graphs_only = args.iter().any(|a| a == "--graphs-only");
     let dir = args.get(1).map_or("../shared/data/meshes", String::as_str);
     let points: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(20_000);
-    let meshes = [
-        "cad_fandisk.obj",
-        "cad_angle-block.stl",
-        "cad_octagonal-pocket.stl",
-        "cad_pump-part.obj",
-    ];
+    // `--model NAME[+refine]`: the field `trace` reads (default: the pipeline's default).
+    let spec = flag("--model").unwrap_or(sharpness::DEFAULT_MODEL);
+    let (model, refine) = match spec.strip_suffix("+refine") {
+        Some(m) => (m, true),
+        None => (spec, false),
+    };
+    // `--parts N`: the first N generated parts of `dir` (NAME.obj + NAME.curves.ply) instead
+    // of the repo meshes; their exact curves are the truth.
+    let parts: Option<usize> = flag("--parts").and_then(|s| s.parse().ok());
+    let names: Vec<String> = match parts {
+        Some(n) => {
+            let mut v: Vec<String> = std::fs::read_dir(dir)
+                .expect("parts folder")
+                .filter_map(|e| e.ok()?.file_name().into_string().ok())
+                .filter(|f| {
+                    f.ends_with(".obj")
+                        && Path::new(dir)
+                            .join(f)
+                            .with_extension("curves.ply")
+                            .is_file()
+                })
+                .collect();
+            v.sort();
+            v.truncate(n);
+            v
+        }
+        None => [
+            "cad_fandisk.obj",
+            "cad_angle-block.stl",
+            "cad_octagonal-pocket.stl",
+            "cad_pump-part.obj",
+        ]
+        .map(String::from)
+        .to_vec(),
+    };
     let progress = Progress::hidden();
-    println!("| mesh | noise | field | true faces (≥1% area) | patches weights | patches flood | graph vertices | corners | within 1δ | edge length covered (2δ) |");
+    println!("| mesh | noise | graph | true faces (≥1% area) | patches weights | patches flood | graph vertices | corners | within 1δ | edge length covered (2δ) |");
     println!("|---|---|---|---|---|---|---|---|---|---|");
-    for name in meshes {
-        let m = crease::io::read_mesh(&Path::new(dir).join(name)).expect("mesh");
+    for name in &names {
+        let path = Path::new(dir).join(name);
+        let (m, feats, _) = dataset::read_part(&path).expect("mesh");
         let (faces_all, faces_big) = true_faces(&m);
-        let feats = synth::mesh_features(&m, synth::DIHEDRAL_DEGREES);
+        let short = name.split('.').next().unwrap_or(name);
         for noise in [0.0f32, 1.5] {
             let mut c = sampling::sample_mesh(&m, points, 1, SampleMethod::Uniform);
             let d = delta(&c.positions, &KdTree::new(&c.positions));
@@ -178,21 +218,19 @@ fn main() {
             let c = pipeline::run(c, &[Stage::Normals { k: 30 }], &progress)
                 .expect("normals")
                 .cloud;
-            // The graph of the edge points the default smoothing places.
-            let (n, prec, cov) = edge_point_graph(&c, &feats, d, &progress);
-            println!(
-                "| {} | {noise}δ | smoothing's edge points | {faces_all} ({faces_big}) | – | – | {} | {} | {prec:.2} | {cov:.2} |",
-                name.split('.').next().unwrap_or(name),
-                n.0,
-                n.1,
-            );
-            if points_only {
-                continue;
-            }
+            let row = |label: &str, patches: (String, String), g: (usize, usize, f32, f32)| {
+                println!(
+                    "| {short} | {noise}δ | {label} | {faces_all} ({faces_big}) | {} | {} | {} | {} | {:.2} | {:.2} |",
+                    patches.0, patches.1, g.0, g.1, g.2, g.3
+                );
+            };
+            let dash = || ("–".to_string(), "–".to_string());
+            let g = stage_graph(&c, edges::EdgeMethod::Creases, model, &feats, d, &progress);
+            row("creases", dash(), g);
             let sharp = Stage::Sharpness {
-                model: "sharpness-hm-stn".into(),
-                radius: 8.0,
-                refine: false,
+                model: model.into(),
+                radius: sharpness::DEFAULT_RADIUS,
+                refine,
             };
             let cnn = pipeline::run(c.clone(), &[sharp], &progress)
                 .expect("model")
@@ -201,36 +239,29 @@ fn main() {
             exact
                 .set_attribute("sharpness", AttrData::F32(gt.clone()))
                 .expect("gt");
-            for (field, cloud) in [("cnn", cnn), ("exact", exact)] {
-                let count = |method| {
-                    let mut stage = Stage::default_of("segment").expect("segment stage");
-                    if let Stage::Segment { method: m, .. } = &mut stage {
-                        *m = method;
-                    }
-                    let cl = pipeline::run(cloud.clone(), &[stage], &progress)
-                        .expect("segment")
-                        .cloud;
-                    let patch = cl.attribute("patch").expect("patch");
-                    (0..patch.len())
-                        .map(|i| patch.get_f32(i) as u32)
-                        .max()
-                        .map_or(0, |k| k + 1)
+            for (field, cloud) in [(spec, cnn), ("exact", exact)] {
+                let patches = if graphs_only {
+                    dash()
+                } else {
+                    let count = |method| {
+                        let mut stage = Stage::default_of("segment").expect("segment stage");
+                        if let Stage::Segment { method: m, .. } = &mut stage {
+                            *m = method;
+                        }
+                        let cl = pipeline::run(cloud.clone(), &[stage], &progress)
+                            .expect("segment")
+                            .cloud;
+                        let patch = cl.attribute("patch").expect("patch");
+                        (0..patch.len())
+                            .map(|i| patch.get_f32(i) as u32)
+                            .max()
+                            .map_or(0, |k| k + 1)
+                            .to_string()
+                    };
+                    (count(SegmentMethod::Weights), count(SegmentMethod::Flood))
                 };
-                let (kw, kf) = (count(SegmentMethod::Weights), count(SegmentMethod::Flood));
-                let edges = Stage::default_of("edges").expect("edges stage");
-                let g = pipeline::run(cloud.clone(), &[edges], &progress)
-                    .expect("edges")
-                    .graph
-                    .expect("graph");
-                let (prec, cov) = graph_scores(&g, &feats, d);
-                println!(
-                    "| {} | {noise}δ | {field} | {faces_all} ({faces_big}) | {kw} | {kf} | {} | {} | {:.2} | {:.2} |",
-                    name.split('.').next().unwrap_or(name),
-                    g.points.len(),
-                    g.corner.iter().filter(|&&c| c).count(),
-                    prec,
-                    cov
-                );
+                let g = stage_graph(&cloud, edges::EdgeMethod::Trace, model, &feats, d, &progress);
+                row(&format!("trace, {field} field"), patches, g);
             }
         }
     }

@@ -16,6 +16,7 @@ use crate::core::mls::{Scratch, Surface};
 use crate::core::normals;
 use crate::core::progress::Progress;
 use crate::core::spatial::{delta, KdTree};
+use crate::features::chains;
 use crate::features::edges::{self, EdgeGraph, EdgeParams};
 use crate::features::field::Field;
 use crate::features::infer;
@@ -184,13 +185,17 @@ pub enum Stage {
     },
     /// The edge graph of the sharp features (§3.3.4). Ends a pipeline: its result is a graph.
     Edges {
-        /// Step length r_n in δ, (0, 20].
+        /// How the graph is built: the smoothing's edge points linked (`creases`), or
+        /// Algorithm 5 on the sharpness field (`trace`).
+        #[serde(default)]
+        method: edges::EdgeMethod,
+        /// Step length r_n in δ, (0, 20] (`trace`).
         #[serde(default = "defaults::step")]
         step: f32,
-        /// Sharpness threshold of edge points, (0, 1).
+        /// Sharpness threshold of edge points, (0, 1) (`trace`).
         #[serde(default = "defaults::threshold")]
         threshold: f32,
-        /// Sharpness model, used when the cloud has no `sharpness`.
+        /// Sharpness model, used by `trace` when the cloud has no `sharpness`.
         #[serde(default = "defaults::model")]
         model: String,
     },
@@ -381,7 +386,8 @@ impl Stage {
     fn field_model(&self) -> Option<&str> {
         match self {
             Stage::Smooth { model, method, .. } if method.needs_sharpness() => Some(model),
-            Stage::Segment { model, .. } | Stage::Edges { model, .. } => Some(model),
+            Stage::Edges { model, method, .. } if method.needs_sharpness() => Some(model),
+            Stage::Segment { model, .. } => Some(model),
             _ => None,
         }
     }
@@ -569,7 +575,10 @@ impl Run {
                 self.upsample(model, &p, sm, progress)?;
             }
             Stage::Edges {
-                step, threshold, ..
+                method: edges::EdgeMethod::Trace,
+                step,
+                threshold,
+                ..
             } => {
                 let p = EdgeParams {
                     step: *step,
@@ -578,6 +587,15 @@ impl Run {
                 };
                 let s = self.sharpness_column();
                 let g = self.with_field(&s, progress, |f| edges::extract(f, &p, progress))?;
+                self.graph = Some(g);
+            }
+            Stage::Edges {
+                method: edges::EdgeMethod::Creases,
+                ..
+            } => {
+                self.need(stage.name(), 8)?;
+                self.ensure_normals(progress)?;
+                let g = self.crease_graph(progress)?;
                 self.graph = Some(g);
             }
         }
@@ -842,6 +860,42 @@ impl Run {
     }
 }
 
+impl Run {
+    /// The edge graph of the cloud's edge points (`edge` = 1, from an earlier `smooth`), or of
+    /// those the default smoothing of the cloud places; the cloud itself is left as it is.
+    fn crease_graph(&mut self, progress: &Progress) -> Result<EdgeGraph, PipelineError> {
+        let placed = self
+            .cloud
+            .attribute("edge")
+            .is_some_and(|e| (0..e.len()).any(|i| e.get_f32(i) > 0.5));
+        let (points, normals, delta) = if placed {
+            let e = self.cloud.attribute("edge").expect("checked above");
+            let nrm = normals_of(&self.cloud, "edges")?;
+            let (p, n): (Vec<_>, Vec<_>) = (0..self.cloud.len())
+                .filter(|&i| e.get_f32(i) > 0.5)
+                .map(|i| (self.cloud.positions[i], nrm[i]))
+                .unzip();
+            // δ of the surface points: the edge points crowd the creases.
+            let surface: Vec<_> = (0..self.cloud.len())
+                .filter(|&i| e.get_f32(i) <= 0.5)
+                .map(|i| self.cloud.positions[i])
+                .collect();
+            let d = delta(&surface, &KdTree::new(&surface));
+            (p, n, d)
+        } else {
+            let s = self.sharpness_column();
+            let p = smooth::Params::default();
+            let out = self.with_field(&s, progress, |f| smooth::smooth(f, &p, None, progress))?;
+            let d = index(&mut self.index, &self.cloud.positions).delta;
+            (out.edge_positions, out.edge_normals, d)
+        };
+        if progress.is_cancelled() {
+            return Err(PipelineError::Cancelled);
+        }
+        Ok(chains::link(&points, &normals, delta))
+    }
+}
+
 /// Runs `stages` in order on `cloud`; returns the run (cloud, graph, what ran).
 pub fn run(cloud: PointCloud, stages: &[Stage], progress: &Progress) -> Result<Run, PipelineError> {
     Stage::validate_all(stages)?;
@@ -881,6 +935,76 @@ mod tests {
             "normals keep the points, so the index stays"
         );
         assert_eq!(r.ran.stages, vec![Stage::Normals { k: 12 }]);
+    }
+
+    /// Share of `g`'s vertices within `reach` of a cube edge, and whether every edge's
+    /// midpoint is within 2 × `reach` of a vertex.
+    fn on_cube_edges(
+        g: &EdgeGraph,
+        feats: &[crate::data::synth::Feature],
+        reach: f32,
+    ) -> (f32, bool) {
+        let near = g
+            .points
+            .iter()
+            .filter(|p| feats.iter().any(|f| f.distance(**p) < reach))
+            .count();
+        let covered = feats.iter().all(|f| match f {
+            crate::data::synth::Feature::Segment(a, b) => {
+                let m = (*a + *b) * 0.5;
+                g.points.iter().any(|p| p.distance(m) < 2.0 * reach)
+            }
+            _ => true,
+        });
+        (near as f32 / g.points.len().max(1) as f32, covered)
+    }
+
+    #[test]
+    fn at_noise_the_crease_graph_lies_on_the_edges_where_tracing_the_exact_field_does_not() {
+        use crate::data::synth;
+        let mesh = shapes::cube(1.0);
+        let mut c = sample_uniform(&mesh, 20_000, 3);
+        let d = delta(&c.positions, &KdTree::new(&c.positions));
+        let feats = synth::mesh_features(&mesh, synth::DIHEDRAL_DEGREES);
+        let gt = synth::ground_truth_segments(&c.positions, &feats, d);
+        crate::core::sampling::add_normal_noise(&mut c, 1.5 * d, 4);
+        c.normals = None;
+        let p = Progress::hidden();
+        let c = run(c, &[Stage::Normals { k: 30 }], &p).unwrap().cloud;
+        let graph =
+            |cloud: PointCloud, stages: &[Stage]| run(cloud, stages, &p).unwrap().graph.unwrap();
+
+        let creases = graph(c.clone(), &[Stage::default_of("edges").unwrap()]);
+        let (on, covered) = on_cube_edges(&creases, &feats, d);
+        assert!(
+            on >= 0.9 && covered,
+            "creases: {on} of the vertices within 1δ, all edges covered: {covered}"
+        );
+
+        // The same cloud smoothed first: its edge points are linked, not placed again.
+        let smoothed = graph(
+            c.clone(),
+            &[
+                Stage::default_of("smooth").unwrap(),
+                Stage::default_of("edges").unwrap(),
+            ],
+        );
+        let (on_smoothed, _) = on_cube_edges(&smoothed, &feats, d);
+        assert!(
+            on_smoothed >= 0.7,
+            "smooth, then creases: {on_smoothed} within 1δ"
+        );
+
+        // Algorithm 5 on the exact field: its vertices stay on the noisy points.
+        let mut exact = c;
+        exact.set_attribute("sharpness", AttrData::F32(gt)).unwrap();
+        let trace: Stage = serde_json::from_str(r#"{"stage":"edges","method":"trace"}"#).unwrap();
+        let traced = graph(exact, &[trace]);
+        let (on_traced, _) = on_cube_edges(&traced, &feats, d);
+        assert!(
+            on_traced < 0.6,
+            "trace on the exact field: {on_traced} within 1δ, creases {on}"
+        );
     }
 
     #[test]

@@ -636,6 +636,13 @@ fn smooth_segment_and_edges_run_on_a_noisy_cube() {
     ok(&["edges", &s, "-o", &f.p("g.obj")]);
     let obj = std::fs::read_to_string(f.p("g.obj")).unwrap();
     assert!(obj.lines().any(|l| l.starts_with("l ")), "no polylines");
+    ok(&["edges", &s, "-o", &f.p("t.obj"), "--method", "trace"]);
+    let traced = std::fs::read_to_string(f.p("t.obj")).unwrap();
+    assert!(
+        traced.lines().any(|l| l.starts_with("l ")),
+        "trace: no polylines"
+    );
+    assert_ne!(obj, traced, "--method was not passed on");
 
     assert_bad_input(&["edges", &s, "-o", &f.p("g.xyz")], ".ply or .obj");
     assert_bad_input(

@@ -810,9 +810,18 @@ async fn each_stage_gives_the_same_bytes_through_the_cli_and_the_api() {
             vec!["upsample", "--factor", "2", "--sharpness"],
             r#"{"stage":"upsample","factor":2,"sharpness":true}"#,
         ),
+        (vec!["edges"], r#"{"stage":"edges"}"#),
         (
-            vec!["edges", "--step", "2.5", "--threshold", "0.4"],
-            r#"{"stage":"edges","step":2.5,"threshold":0.4}"#,
+            vec![
+                "edges",
+                "--method",
+                "trace",
+                "--step",
+                "2.5",
+                "--threshold",
+                "0.4",
+            ],
+            r#"{"stage":"edges","method":"trace","step":2.5,"threshold":0.4}"#,
         ),
     ];
     for (i, (args, stage)) in cases.iter().enumerate() {
@@ -843,16 +852,10 @@ async fn each_stage_gives_the_same_bytes_through_the_cli_and_the_api() {
         let cli_out = std::fs::read(&out).unwrap();
         if graph {
             assert_eq!(cli_out, result_bytes(&s, &id, "obj").await, "{stage} (obj)");
-            cli(&[
-                args[0],
-                &p("in.ply"),
-                "-o",
-                &p("cli-graph.ply"),
-                "--step",
-                "2.5",
-                "--threshold",
-                "0.4",
-            ]);
+            let ply_out = p("cli-graph.ply");
+            let mut a = vec![args[0], inp.as_str(), "-o", &ply_out];
+            a.extend_from_slice(&args[1..]);
+            cli(&a);
             let ply = std::fs::read(p("cli-graph.ply")).unwrap();
             assert_eq!(ply, result_bytes(&s, &id, "ply").await, "{stage} (ply)");
             let r = client()

@@ -3,21 +3,27 @@
 use super::args::{flag_error, StageIo};
 use super::CliError;
 use crate::core::progress::Progress;
+use crate::features::edges::EdgeMethod;
 use crate::io;
 use crate::pipeline::{defaults, Stage};
 
-/// Arguments of `crease edges`. Uses the input's `sharpness` if present.
+/// Arguments of `crease edges`. `creases` links the input's edge points (`edge` = 1) if it
+/// has them; `trace` uses the input's `sharpness` if present.
 #[derive(Debug, clap::Args)]
 pub struct Args {
     #[command(flatten)]
     io: StageIo,
-    /// Step length r_n in δ.
+    /// How the graph is built: the edge points of the default smoothing linked along the
+    /// creases, or Algorithm 5 along the ridges of the sharpness field.
+    #[arg(long, value_enum, default_value_t = EdgeMethod::default())]
+    method: EdgeMethod,
+    /// Step length r_n in δ (`trace`).
     #[arg(long, default_value_t = defaults::step())]
     step: f32,
-    /// Sharpness threshold for edge points.
+    /// Sharpness threshold for edge points (`trace`).
     #[arg(long, default_value_t = defaults::threshold())]
     threshold: f32,
-    /// Sharpness model, used when the input has no `sharpness`.
+    /// Sharpness model, used by `trace` when the input has no `sharpness`.
     #[arg(long, default_value_t = defaults::model())]
     model: String,
 }
@@ -25,6 +31,7 @@ pub struct Args {
 /// Runs the `edges` stage and writes the graph.
 pub fn run(a: Args, progress: &Progress) -> Result<(), CliError> {
     let stage = Stage::Edges {
+        method: a.method,
         step: a.step,
         threshold: a.threshold,
         model: a.model,

@@ -6,6 +6,7 @@ use std::collections::{HashMap, HashSet};
 
 use glam::Vec3;
 use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
 
 use crate::core::distance::point_segment;
 use crate::core::kernel::exp_neg;
@@ -14,6 +15,28 @@ use crate::core::normals::{covariance, sym_eigen};
 use crate::core::progress::Progress;
 use crate::features::field::Field;
 use crate::local::grid::{self, GridParams, RadialGrid};
+
+/// How the edge graph is built.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
+#[cfg_attr(feature = "service", derive(utoipa::ToSchema))]
+#[serde(rename_all = "kebab-case")]
+pub enum EdgeMethod {
+    /// The edge points of the default smoothing (where the one-sided surfaces of two faces
+    /// meet), linked along the creases (`chains`). Reads no sharpness. The default: its
+    /// vertices lie on the creases (docs/results.md, #14).
+    #[default]
+    Creases,
+    /// Algorithm 5: a traversal along the ridges of the sharpness field (§3.3.4).
+    Trace,
+}
+
+impl EdgeMethod {
+    /// True when the method reads the sharpness field.
+    pub fn needs_sharpness(self) -> bool {
+        self == EdgeMethod::Trace
+    }
+}
 
 /// Most traversals started from one corner.
 const MAX_CORNER_EDGES: usize = 8;
