@@ -260,7 +260,14 @@ fn main() {
                     };
                     (count(SegmentMethod::Weights), count(SegmentMethod::Flood))
                 };
-                let g = stage_graph(&cloud, edges::EdgeMethod::Trace, model, &feats, d, &progress);
+                let g = stage_graph(
+                    &cloud,
+                    edges::EdgeMethod::Trace,
+                    model,
+                    &feats,
+                    d,
+                    &progress,
+                );
                 row(&format!("trace, {field} field"), patches, g);
             }
         }
