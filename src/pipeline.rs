@@ -858,9 +858,7 @@ impl Run {
         self.moved();
         Ok(())
     }
-}
 
-impl Run {
     /// The edge graph of the cloud's edge points (`edge` = 1, from an earlier `smooth`), or of
     /// those the default smoothing of the cloud places; the cloud itself is left as it is.
     fn crease_graph(&mut self, progress: &Progress) -> Result<EdgeGraph, PipelineError> {
