@@ -862,21 +862,22 @@ impl Run {
     /// The edge graph of the cloud's edge points (`edge` = 1, from an earlier `smooth`), or of
     /// those the default smoothing of the cloud places; the cloud itself is left as it is.
     fn crease_graph(&mut self, progress: &Progress) -> Result<EdgeGraph, PipelineError> {
-        let placed = self
+        let placed: Option<Vec<bool>> = self
             .cloud
             .attribute("edge")
-            .is_some_and(|e| (0..e.len()).any(|i| e.get_f32(i) > 0.5));
-        let (points, normals, delta) = if placed {
-            let e = self.cloud.attribute("edge").expect("checked above");
+            .map(|e| (0..e.len()).map(|i| e.get_f32(i) > 0.5).collect::<Vec<_>>())
+            .filter(|m| m.contains(&true));
+        let (points, normals, delta) = if let Some(is_edge) = placed {
             let nrm = normals_of(&self.cloud, "edges")?;
-            let (p, n): (Vec<_>, Vec<_>) = (0..self.cloud.len())
-                .filter(|&i| e.get_f32(i) > 0.5)
-                .map(|i| (self.cloud.positions[i], nrm[i]))
+            let pos = &self.cloud.positions;
+            let (p, n): (Vec<_>, Vec<_>) = (0..pos.len())
+                .filter(|&i| is_edge[i])
+                .map(|i| (pos[i], nrm[i]))
                 .unzip();
             // δ of the surface points: the edge points crowd the creases.
-            let surface: Vec<_> = (0..self.cloud.len())
-                .filter(|&i| e.get_f32(i) <= 0.5)
-                .map(|i| self.cloud.positions[i])
+            let surface: Vec<_> = (0..pos.len())
+                .filter(|&i| !is_edge[i])
+                .map(|i| pos[i])
                 .collect();
             let d = delta(&surface, &KdTree::new(&surface));
             (p, n, d)

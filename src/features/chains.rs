@@ -118,6 +118,23 @@ const BRIDGE_COS: f32 = 0.94;
 /// Vertices this many steps apart along the graph are one chain: its two ends are not joined.
 const SAME_CHAIN_STEPS: usize = 24;
 
+/// How a chain end is joined.
+enum Join {
+    /// To another end (by its index among the ends), at a corner vertex where their lines cross.
+    Crossing(usize, Vec3),
+    /// Straight to another end facing it on the same line.
+    Bridge(usize),
+    /// To a vertex of the chain its line runs into.
+    Into(u32),
+}
+
+/// A corner vertex made by `close_corners`: the crossings it stands for, summed.
+struct Corner {
+    sum: Vec3,
+    count: f32,
+    vertex: u32,
+}
+
 /// Joins chain ends where their lines meet within `CORNER_REACH`: two or more ends at a new
 /// corner vertex where their lines cross (or a chain's vertex its line runs into), and ends on
 /// one line across a gap to each other.
@@ -161,8 +178,8 @@ fn close_corners(g: &mut EdgeGraph, delta: f32) {
         seen
     };
     let along: Vec<HashSet<u32>> = ends.iter().map(|&(v, _)| near_along(v)).collect();
-    // (gap, end a, end b or a vertex, meeting point): pairs of ends, then ends into vertices.
-    let mut joins: Vec<(f32, usize, Option<usize>, u32, Vec3)> = Vec::new();
+    // (gap, end, join): pairs of ends, then ends into vertices.
+    let mut joins: Vec<(f32, usize, Join)> = Vec::new();
     for (a, &(va, da)) in ends.iter().enumerate() {
         let pa = g.points[va as usize];
         for (b, &(vb, db)) in ends.iter().enumerate().skip(a + 1) {
@@ -176,7 +193,7 @@ fn close_corners(g: &mut EdgeGraph, delta: f32) {
                 let w = pb - pa;
                 let s = w.dot(da);
                 if s > 0.0 && s <= reach && (w - da * s).length() < gap {
-                    joins.push(((w - da * s).length(), a, Some(b), vb, pb));
+                    joins.push(((w - da * s).length(), a, Join::Bridge(b)));
                 }
                 continue;
             }
@@ -196,7 +213,7 @@ fn close_corners(g: &mut EdgeGraph, delta: f32) {
             let (qa, qb) = (pa + da * s, pb + db * u);
             let miss = qa.distance(qb);
             if miss < gap {
-                joins.push((miss, a, Some(b), u32::MAX, (qa + qb) * 0.5));
+                joins.push((miss, a, Join::Crossing(b, (qa + qb) * 0.5)));
             }
         }
     }
@@ -220,72 +237,59 @@ fn close_corners(g: &mut EdgeGraph, delta: f32) {
         }
         if let Some((s, w)) = best {
             // Ranked after every crossing of two ends (their gaps are below `gap`).
-            joins.push((gap + s, a, None, w, g.points[w as usize]));
+            joins.push((gap + s, a, Join::Into(w)));
         }
     }
     joins.sort_by(|x, y| x.0.total_cmp(&y.0));
     let mut used = vec![false; ends.len()];
-    // New corner vertices: (position sum, count, vertex index).
-    let mut corners: Vec<(Vec3, f32, u32)> = Vec::new();
-    for (_, a, b, target, at) in joins {
-        if let (Some(b), u32::MAX) = (b, target) {
-            // A third end at a corner two others made: it joins that corner.
-            if used[a] != used[b] {
-                let free = if used[a] { b } else { a };
-                let near = corners
-                    .iter_mut()
-                    .find(|(sum, n, _)| (*sum / *n).distance(at) < 2.0 * gap);
-                if let Some(c) = near {
-                    c.0 += at;
-                    c.1 += 1.0;
-                    g.edges.push([ends[free].0, c.2]);
-                    used[free] = true;
-                }
-                continue;
-            }
-        }
-        if used[a] || b.is_some_and(|b| used[b]) {
-            continue;
-        }
+    let mut corners: Vec<Corner> = Vec::new();
+    for (_, a, join) in joins {
         let va = ends[a].0;
-        match (b, target) {
-            (Some(b), u32::MAX) => {
-                // A crossing: join a corner vertex already made nearby, or make one.
-                let c = match corners
+        match join {
+            Join::Crossing(b, at) => {
+                // Ends not joined yet meet at the corner vertex made nearby, else at a new one;
+                // a third end joins a corner two others made.
+                let free: Vec<usize> = [a, b].into_iter().filter(|&e| !used[e]).collect();
+                let near = corners
                     .iter()
-                    .position(|(sum, n, _)| (*sum / *n).distance(at) < 2.0 * gap)
-                {
-                    Some(k) => {
-                        corners[k].0 += at;
-                        corners[k].1 += 1.0;
-                        corners[k].2
-                    }
-                    None => {
+                    .position(|c| (c.sum / c.count).distance(at) < 2.0 * gap);
+                let k = match (free.len(), near) {
+                    (1 | 2, Some(k)) => k,
+                    (2, None) => {
                         let n = (g.normals[va as usize] + g.normals[ends[b].0 as usize])
                             .normalize_or_zero();
                         g.points.push(at);
                         g.normals.push(n);
                         g.corner.push(true);
-                        let k = g.points.len() as u32 - 1;
-                        corners.push((at, 1.0, k));
-                        k
+                        corners.push(Corner {
+                            sum: Vec3::ZERO,
+                            count: 0.0,
+                            vertex: g.points.len() as u32 - 1,
+                        });
+                        corners.len() - 1
                     }
+                    _ => continue,
                 };
-                g.edges.push([va, c]);
-                g.edges.push([ends[b].0, c]);
-                used[b] = true;
-            }
-            (_, w) => {
-                g.edges.push([va, w]);
-                if let Some(b) = b {
-                    used[b] = true;
+                corners[k].sum += at;
+                corners[k].count += 1.0;
+                for e in free {
+                    g.edges.push([ends[e].0, corners[k].vertex]);
+                    used[e] = true;
                 }
             }
+            Join::Bridge(b) if !used[a] && !used[b] => {
+                g.edges.push([va, ends[b].0]);
+                (used[a], used[b]) = (true, true);
+            }
+            Join::Into(w) if !used[a] => {
+                g.edges.push([va, w]);
+                used[a] = true;
+            }
+            _ => {}
         }
-        used[a] = true;
     }
-    for (sum, n, k) in corners {
-        g.points[k as usize] = sum / n;
+    for c in corners {
+        g.points[c.vertex as usize] = c.sum / c.count;
     }
     let mut degree = vec![0u32; g.points.len()];
     for &[a, b] in &g.edges {
