@@ -172,14 +172,14 @@ pub enum Stage {
         #[serde(default)]
         factor: Option<usize>,
         /// Give the new points a `sharpness`: the input's field (computed when missing) carried
-        /// to them, and recomputed where it puts an edge near.
+        /// to them and, where it puts an edge near, the distance to the crease of the new
+        /// cloud's faces.
         #[serde(default)]
         sharpness: bool,
         /// Super-resolution model from models/manifest.json.
         #[serde(default = "defaults::upsample_model")]
         model: String,
-        /// Sharpness model, used with `sharpness` (for the input when it has no field, and to
-        /// refine the carried field).
+        /// Sharpness model, used with `sharpness` for the input when it has no field.
         #[serde(default = "defaults::model")]
         sharpness_model: String,
     },
@@ -755,9 +755,9 @@ impl Run {
         let d_in = *delta;
         self.cloud.append(&out.positions, &out.normals);
         self.moved();
-        if let (Some(mut s), Some(new_s), Some(sm)) = (s_in, new_s, sharpness_model) {
+        if let (Some(mut s), Some(new_s)) = (s_in, new_s) {
             s.extend(new_s);
-            let s = self.refine_sharpness(&s, d_in, sm, progress)?;
+            let s = self.refine_sharpness(&s, d_in, progress)?;
             // Lengths match by construction.
             let _ = self.cloud.set_attribute("sharpness", AttrData::F32(s));
         }
@@ -765,35 +765,25 @@ impl Run {
     }
 
     /// The field `carried` from the input (spacing `d_in`) to the upsampled cloud, in the new
-    /// cloud's δ: the model's value on the new cloud where the carried field puts an edge within
-    /// reach ([`upsample::band`]), 0 elsewhere. Carrying alone re-expresses the field in a δ
-    /// `d_in`/δ times smaller, and so multiplies its errors by that ratio.
+    /// cloud's δ, refined from the new cloud's creases ([`upsample::refine_field`]).
     fn refine_sharpness(
         &mut self,
         carried: &[f32],
         d_in: f32,
-        model: &str,
         progress: &Progress,
     ) -> Result<Vec<f32>, PipelineError> {
-        let m = infer::cached(model)?;
-        self.used(&m);
         let pca = self.model_normals("upsample", progress)?;
         let given = normals_of(&self.cloud, "upsample")?;
         let Index { tree, delta } = index(&mut self.index, &self.cloud.positions);
-        let band = upsample::band(carried, d_in, *delta);
         let c = Cloud {
             positions: &self.cloud.positions,
             normals: pca.as_deref().unwrap_or(given),
             tree,
             delta: *delta,
         };
-        let v = sharpness::compute_at(&c, &m, sharpness::DEFAULT_RADIUS, &band, progress)?;
+        let s = upsample::refine_field(&c, carried, d_in, progress);
         if progress.is_cancelled() {
             return Err(PipelineError::Cancelled);
-        }
-        let mut s = vec![0f32; self.cloud.positions.len()];
-        for (&i, x) in band.iter().zip(v) {
-            s[i as usize] = x;
         }
         Ok(s)
     }
@@ -956,6 +946,44 @@ mod tests {
             _ => true,
         });
         (near as f32 / g.points.len().max(1) as f32, covered)
+    }
+
+    #[test]
+    fn upsampled_sharpness_near_a_cube_s_edges_beats_the_carried_field() {
+        use crate::data::synth;
+        let mesh = shapes::cube(1.0);
+        let feats = synth::mesh_features(&mesh, synth::DIHEDRAL_DEGREES);
+        let mut c = crate::core::sampling::sample_poisson(&mesh, 3_000, 5);
+        let d_in = delta(&c.positions, &KdTree::new(&c.positions));
+        let exact = synth::ground_truth_segments(&c.positions, &feats, d_in);
+        c.set_attribute("sharpness", AttrData::F32(exact.clone()))
+            .unwrap();
+        let n = c.len();
+        let up: Stage =
+            serde_json::from_str(r#"{"stage":"upsample","factor":4,"sharpness":true}"#).unwrap();
+        let out = run(c, &[up], &Progress::hidden()).unwrap().cloud;
+        let d_new = delta(&out.positions, &KdTree::new(&out.positions));
+        let truth = synth::ground_truth_segments(&out.positions, &feats, d_new);
+        let s = out.attribute_f32("sharpness").unwrap();
+        // The input's exact field carried to the new points and re-expressed in the new δ.
+        let tree = KdTree::new(&out.positions[..n]);
+        let carried = upsample::interpolate(&tree, &exact, &out.positions[n..]);
+        let ratio = d_in / d_new;
+        let (mut err, mut err_carried, mut m) = (0f32, 0f32, 0);
+        for (j, &t) in truth[n..].iter().enumerate() {
+            if t > 0.0 {
+                let c = (1.0 - ratio * (1.0 - carried[j])).max(0.0);
+                err += (s[n + j] - t).abs();
+                err_carried += (c - t).abs();
+                m += 1;
+            }
+        }
+        let (err, err_carried) = (err / m as f32, err_carried / m as f32);
+        assert!(m > 1000, "{m} new points near the edges");
+        assert!(
+            err < 0.05 && err < 0.5 * err_carried,
+            "mean |s − truth| {err}, carried {err_carried}, over {m} new points near the edges"
+        );
     }
 
     #[test]

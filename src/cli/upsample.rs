@@ -20,14 +20,14 @@ pub struct Args {
     #[arg(long, value_name = "N")]
     factor: Option<usize>,
     /// Give the new points a `sharpness` too: the input's field (computed first when it has
-    /// none) carried to them, and recomputed on the new cloud where it puts an edge near.
+    /// none) carried to them and, where it puts an edge near, the distance to the crease of
+    /// the new cloud's faces.
     #[arg(long)]
     sharpness: bool,
     /// Super-resolution model.
     #[arg(long, default_value_t = defaults::upsample_model())]
     model: String,
-    /// Sharpness model, used with --sharpness (for the input when it has no `sharpness`, and
-    /// to refine the carried field).
+    /// Sharpness model, used with --sharpness for the input when it has no `sharpness`.
     #[arg(long, default_value_t = defaults::model())]
     sharpness_model: String,
 }

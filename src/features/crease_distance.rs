@@ -268,16 +268,49 @@ impl Fit {
     }
 }
 
-/// The distance from point `i` to the crease of its two faces, in input units; `None` when
-/// it has no crease or its samples do not fit a wedge there.
-fn distance(c: &Cloud, i: usize, s: &mut SheetScratch) -> Option<f32> {
+/// The crease of point `i`'s two faces and its distance to it (input units); `None` when it
+/// has no crease or (with `wedge`) its samples do not fit a wedge there.
+fn distance(c: &Cloud, i: usize, wedge: bool, s: &mut SheetScratch) -> Option<Crease> {
     let p = c.positions[i];
     sheets::fit(c, p, RADIUS * c.delta, false, s);
     let (a, b) = edge_points::crease_of(s, p, c.delta, CREASE_COS)?.sheets();
     let nbrs = s.neighbours();
     let first = [face(c, nbrs, p, &a)?, face(c, nbrs, p, &b)?];
     let fit = refit(c, nbrs, p, first)?;
-    fit.wedge_fits(c, nbrs).then(|| fit.along_face(p))
+    (!wedge || fit.wedge_fits(c, nbrs)).then(|| Crease {
+        distance: fit.along_face(p),
+        at: fit.x,
+        along: direction(&fit.faces),
+    })
+}
+
+/// A point's crease: its distance to it and the line the two faces meet on.
+#[derive(Debug, Clone, Copy)]
+pub struct Crease {
+    /// Distance across the point's own face, in input units.
+    pub distance: f32,
+    /// The crease point nearest the point.
+    pub at: Vec3,
+    /// Unit direction of the crease line.
+    pub along: Vec3,
+}
+
+impl Crease {
+    /// Distance from `q` to the crease line, in input units.
+    pub fn line_distance(&self, q: Vec3) -> f32 {
+        let v = q - self.at;
+        (v - self.along * v.dot(self.along)).length()
+    }
+}
+
+/// The crease of each point of `at` (in that order), `None` where none fits. `wedge` keeps
+/// the fillet test of [`refine`]; a cloud whose field already says where edges are (one
+/// carried from a sparser cloud whose upsampled edges are rounded) may skip it.
+pub fn creases_at(c: &Cloud, at: &[u32], wedge: bool, progress: &Progress) -> Vec<Option<Crease>> {
+    progress.map_indexed(at.len(), "crease distance", |j| {
+        thread_local!(static S: std::cell::RefCell<SheetScratch> = std::cell::RefCell::new(SheetScratch::default()));
+        S.with(|s| distance(c, at[j] as usize, wedge, &mut s.borrow_mut()))
+    })
 }
 
 /// `field` (one value per point of `c`) with every value at or above `gate` replaced by
@@ -294,7 +327,8 @@ pub fn refine(c: &Cloud, field: &[f32], gate: f32, progress: &Progress) -> Vec<f
             return v;
         }
         S.with(|s| {
-            distance(c, i, &mut s.borrow_mut()).map_or(v, |d| (1.0 - d / four_delta).max(0.0))
+            distance(c, i, true, &mut s.borrow_mut())
+                .map_or(v, |cr| (1.0 - cr.distance / four_delta).max(0.0))
         })
     })
 }

@@ -14,9 +14,12 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::core::progress::Progress;
+use crate::core::spatial;
 use crate::core::spatial::KdTree;
+use crate::features::crease_distance;
 use crate::features::infer::{InferError, Model};
 use crate::local::heightmap::{self, Frame, HeightmapParams, Scratch, MAX_NEIGHBOURS_SPARSE};
+use crate::local::representation::Cloud;
 
 /// The default super-resolution model.
 pub const DEFAULT_MODEL: &str = "upsample-unet";
@@ -423,18 +426,65 @@ pub fn interpolate(tree: &KdTree, field: &[f32], queries: &[Vec3]) -> Vec<f32> {
 
 /// Margin of the refinement band beyond the field's own reach, in δ of the input.
 pub const BAND_MARGIN: f32 = 2.0;
+/// Carried field below which a point is left out of the band
+/// ([`crease_distance::DEFAULT_GATE`]: where the network puts no edge near).
+pub const BAND_GATE: f32 = crease_distance::DEFAULT_GATE;
+/// Nearest points searched for a fitted crease by a band point without its own.
+const CREASE_NEIGHBOURS: usize = 16;
 
-/// Points whose carried field `s` (max(0, 1 − d/(4·`from`)) in the input's spacing `from`) puts
-/// an edge within 4·`to` + [`BAND_MARGIN`]·`from`: where the field in the new spacing `to` can
-/// be non-zero, with a margin for the input field's own error.
+/// Points whose carried field `s` (max(0, 1 − d/(4·`from`)) in the input's spacing `from`) is
+/// at least [`BAND_GATE`] and puts an edge within 4·`to` + [`BAND_MARGIN`]·`from`: where the
+/// field in the new spacing `to` can be non-zero, with a margin for the input field's own
+/// error.
 pub fn band(s: &[f32], from: f32, to: f32) -> Vec<u32> {
     let reach = 4.0 * to + BAND_MARGIN * from;
     (0..s.len() as u32)
         .filter(|&i| {
             let v = s[i as usize];
-            v > 0.0 && 4.0 * from * (1.0 - v) < reach
+            v >= BAND_GATE && 4.0 * from * (1.0 - v) < reach
         })
         .collect()
+}
+
+/// The field on the upsampled cloud `c` (max(0, 1 − d/4δ) in its own δ) from the field
+/// `carried` to it from the input (spacing `from`). In the [`band`], a point's distance to the
+/// crease of its two faces ([`crease_distance`]), or to that of its nearest point with one;
+/// where no crease fits near, the carried field re-expressed in the new δ (its error grows by
+/// the spacings' ratio); 0 outside the band. No network runs on the new cloud.
+pub fn refine_field(c: &Cloud, carried: &[f32], from: f32, progress: &Progress) -> Vec<f32> {
+    let band = band(carried, from, c.delta);
+    // No fillet test: the network gated these points already, and the upsampled edges are
+    // rounded, so the test rejected a third of real edges (docs/results.md).
+    let fits = crease_distance::creases_at(c, &band, false, progress);
+    let mut crease = vec![None; c.positions.len()];
+    for (&i, f) in band.iter().zip(&fits) {
+        crease[i as usize] = *f;
+    }
+    let four = 4.0 * spatial::tangential_delta(c.positions, c.normals, c.tree);
+    let ratio = from / c.delta;
+    let values: Vec<f32> = band
+        .par_iter()
+        .zip(&fits)
+        .map(|(&i, own)| {
+            let q = c.positions[i as usize];
+            let d = own.map(|cr| cr.distance).or_else(|| {
+                c.tree
+                    .knn(q, CREASE_NEIGHBOURS)
+                    .into_iter()
+                    .find_map(|(j, _)| crease[j as usize])
+                    .map(|cr: crease_distance::Crease| cr.line_distance(q))
+            });
+            match d {
+                Some(d) => (1.0 - d / four).max(0.0),
+                None => (1.0 - ratio * (1.0 - carried[i as usize])).max(0.0),
+            }
+        })
+        .collect();
+    let mut s = vec![0f32; c.positions.len()];
+    for (&i, v) in band.iter().zip(values) {
+        s[i as usize] = v;
+    }
+    s
 }
 
 #[cfg(test)]
@@ -615,7 +665,8 @@ mod tests {
     #[test]
     fn the_band_holds_the_points_the_field_puts_within_reach() {
         // Input spacing 2, new spacing 1: reach 4 + 4 = 8, so s > 1 − 8/8 = 0.
-        assert_eq!(band(&[0.0, 0.01, 0.5, 1.0], 2.0, 1.0), vec![1, 2, 3]);
+        // (and s ≥ 0.3, the gate).
+        assert_eq!(band(&[0.0, 0.01, 0.5, 1.0], 2.0, 1.0), vec![2, 3]);
         // New spacing 0.25 (8 times finer): reach 1 + 4 = 5 of 8, so s > 0.375.
         assert_eq!(band(&[0.3, 0.375, 0.4, 0.9], 2.0, 0.25), vec![2, 3]);
     }
