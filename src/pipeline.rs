@@ -571,8 +571,7 @@ impl Run {
                     mode: *mode,
                     factor: *factor,
                 };
-                let sm = sharpness.then_some(sharpness_model.as_str());
-                self.upsample(model, &p, sm, progress)?;
+                self.upsample(model, &p, *sharpness, progress)?;
             }
             Stage::Edges {
                 method: edges::EdgeMethod::Trace,
@@ -728,16 +727,15 @@ impl Run {
         }))
     }
 
-    /// Appends the upsampled points; with `sharpness_model`, carries the input's field to the
-    /// new points and refines it where it puts an edge near (see [`Run::refine_sharpness`]).
+    /// Appends the upsampled points; with `sharpness`, carries the input's field to the new
+    /// points and refines it where it puts an edge near (see [`Run::refine_sharpness`]).
     fn upsample(
         &mut self,
         model: &str,
         p: &upsample::Params,
-        sharpness_model: Option<&str>,
+        sharpness: bool,
         progress: &Progress,
     ) -> Result<(), PipelineError> {
-        let sharpness = sharpness_model.is_some();
         let m = infer::cached(model)?;
         self.used(&m);
         let s_in = sharpness.then(|| self.sharpness_column());

@@ -270,14 +270,14 @@ impl Fit {
 
 /// The crease of point `i`'s two faces and its distance to it (input units); `None` when it
 /// has no crease or (with `wedge`) its samples do not fit a wedge there.
-fn distance(c: &Cloud, i: usize, wedge: bool, s: &mut SheetScratch) -> Option<Crease> {
+fn distance(c: &Cloud, i: usize, wedge: bool, s: &mut SheetScratch) -> Option<CreaseLine> {
     let p = c.positions[i];
     sheets::fit(c, p, RADIUS * c.delta, false, s);
     let (a, b) = edge_points::crease_of(s, p, c.delta, CREASE_COS)?.sheets();
     let nbrs = s.neighbours();
     let first = [face(c, nbrs, p, &a)?, face(c, nbrs, p, &b)?];
     let fit = refit(c, nbrs, p, first)?;
-    (!wedge || fit.wedge_fits(c, nbrs)).then(|| Crease {
+    (!wedge || fit.wedge_fits(c, nbrs)).then(|| CreaseLine {
         distance: fit.along_face(p),
         at: fit.x,
         along: direction(&fit.faces),
@@ -286,7 +286,7 @@ fn distance(c: &Cloud, i: usize, wedge: bool, s: &mut SheetScratch) -> Option<Cr
 
 /// A point's crease: its distance to it and the line the two faces meet on.
 #[derive(Debug, Clone, Copy)]
-pub struct Crease {
+pub struct CreaseLine {
     /// Distance across the point's own face, in input units.
     pub distance: f32,
     /// The crease point nearest the point.
@@ -295,7 +295,7 @@ pub struct Crease {
     pub along: Vec3,
 }
 
-impl Crease {
+impl CreaseLine {
     /// Distance from `q` to the crease line, in input units.
     pub fn line_distance(&self, q: Vec3) -> f32 {
         let v = q - self.at;
@@ -306,7 +306,12 @@ impl Crease {
 /// The crease of each point of `at` (in that order), `None` where none fits. `wedge` keeps
 /// the fillet test of [`refine`]; a cloud whose field already says where edges are (one
 /// carried from a sparser cloud whose upsampled edges are rounded) may skip it.
-pub fn creases_at(c: &Cloud, at: &[u32], wedge: bool, progress: &Progress) -> Vec<Option<Crease>> {
+pub fn creases_at(
+    c: &Cloud,
+    at: &[u32],
+    wedge: bool,
+    progress: &Progress,
+) -> Vec<Option<CreaseLine>> {
     progress.map_indexed(at.len(), "crease distance", |j| {
         thread_local!(static S: std::cell::RefCell<SheetScratch> = std::cell::RefCell::new(SheetScratch::default()));
         S.with(|s| distance(c, at[j] as usize, wedge, &mut s.borrow_mut()))

@@ -14,8 +14,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::core::progress::Progress;
-use crate::core::spatial;
-use crate::core::spatial::KdTree;
+use crate::core::spatial::{self, KdTree};
 use crate::features::crease_distance;
 use crate::features::infer::{InferError, Model};
 use crate::local::heightmap::{self, Frame, HeightmapParams, Scratch, MAX_NEIGHBOURS_SPARSE};
@@ -457,22 +456,21 @@ pub fn refine_field(c: &Cloud, carried: &[f32], from: f32, progress: &Progress) 
     // rounded, so the test rejected a third of real edges (docs/results.md).
     let fits = crease_distance::creases_at(c, &band, false, progress);
     let mut crease = vec![None; c.positions.len()];
-    for (&i, f) in band.iter().zip(&fits) {
-        crease[i as usize] = *f;
+    for (&i, f) in band.iter().zip(fits) {
+        crease[i as usize] = f;
     }
     let four = 4.0 * spatial::tangential_delta(c.positions, c.normals, c.tree);
     let ratio = from / c.delta;
     let values: Vec<f32> = band
         .par_iter()
-        .zip(&fits)
-        .map(|(&i, own)| {
+        .map(|&i| {
             let q = c.positions[i as usize];
-            let d = own.map(|cr| cr.distance).or_else(|| {
+            let d = crease[i as usize].map(|cr| cr.distance).or_else(|| {
                 c.tree
                     .knn(q, CREASE_NEIGHBOURS)
                     .into_iter()
                     .find_map(|(j, _)| crease[j as usize])
-                    .map(|cr: crease_distance::Crease| cr.line_distance(q))
+                    .map(|cr| cr.line_distance(q))
             });
             match d {
                 Some(d) => (1.0 - d / four).max(0.0),
