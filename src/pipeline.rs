@@ -893,6 +893,68 @@ pub fn run(cloud: PointCloud, stages: &[Stage], progress: &Progress) -> Result<R
     Ok(r)
 }
 
+/// Runs an `upsample` stage without `sharpness` on `cloud` and hands the output to `emit`
+/// chunk by chunk: the input with its normals first, then each batch of new points, with the
+/// input's columns (0 for the new points). The upsampled cloud is never held whole, so the
+/// memory is the input's and one batch's; returns what ran.
+pub fn upsample_streamed<E: From<PipelineError>>(
+    cloud: PointCloud,
+    stage: &Stage,
+    progress: &Progress,
+    mut emit: impl FnMut(&PointCloud) -> Result<(), E>,
+) -> Result<RanWith, E> {
+    stage.validate()?;
+    let Stage::Upsample {
+        mode,
+        factor,
+        sharpness: false,
+        model,
+        ..
+    } = stage
+    else {
+        return Err(PipelineError::BadPipeline(
+            "only an upsample stage without sharpness is streamed; run the others with `run`"
+                .into(),
+        )
+        .into());
+    };
+    let mut r = Run::new(cloud);
+    r.need(stage.name(), upsample::MIN_POINTS)?;
+    r.ensure_normals(progress)?;
+    let m = infer::cached(model).map_err(PipelineError::from)?;
+    r.used(&m);
+    let pca = r.model_normals("upsample", progress)?;
+    emit(&r.cloud)?;
+    let template = r.cloud.empty_like();
+    if pca.is_some() {
+        // Written: only the positions and the model's normals are read from here on.
+        r.cloud.normals = None;
+        r.cloud.attributes.clear();
+    }
+    let nrm = match &pca {
+        Some(n) => n.as_slice(),
+        None => normals_of(&r.cloud, "upsample")?,
+    };
+    let Index { tree, delta } = index(&mut r.index, &r.cloud.positions);
+    let p = upsample::Params {
+        mode: *mode,
+        factor: *factor,
+    };
+    let batches = upsample::Batches::new(&r.cloud.positions, nrm, tree, *delta, &p, &m, progress)
+        .map_err(PipelineError::from)?;
+    for b in batches {
+        let b = b.map_err(PipelineError::from)?;
+        let mut chunk = template.clone();
+        chunk.append(&b.positions, &b.normals);
+        emit(&chunk)?;
+    }
+    if progress.is_cancelled() {
+        return Err(PipelineError::Cancelled.into());
+    }
+    r.ran.stages.push(stage.resolved());
+    Ok(r.ran)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -944,6 +1006,44 @@ mod tests {
             _ => true,
         });
         (near as f32 / g.points.len().max(1) as f32, covered)
+    }
+
+    #[test]
+    fn a_streamed_upsample_writes_the_cloud_a_whole_run_holds_in_batches() {
+        let mut c = sample_uniform(&shapes::icosphere(1.0, 3), 3 * upsample::BATCH / 2, 2);
+        c.normals = None;
+        let tag: Vec<u32> = (0..c.len() as u32).collect();
+        c.set_attribute("tag", AttrData::U32(tag)).unwrap();
+        let up: Stage = serde_json::from_str(r#"{"stage":"upsample","factor":3}"#).unwrap();
+        let p = Progress::hidden();
+        let whole = run(c.clone(), std::slice::from_ref(&up), &p).unwrap();
+        let mut chunks: Vec<PointCloud> = Vec::new();
+        let ran = upsample_streamed(c.clone(), &up, &p, |chunk| {
+            chunks.push(chunk.clone());
+            Ok::<(), PipelineError>(())
+        })
+        .unwrap();
+        assert_eq!(ran, whole.ran, "the same stages and models");
+        // The input (with the normals it was given) first, then one chunk per batch of seeds.
+        assert_eq!(chunks.len(), 1 + c.len().div_ceil(upsample::BATCH));
+        assert_eq!(chunks[0].positions, c.positions);
+        let mut joined = chunks[0].clone();
+        for ch in chunks.drain(1..) {
+            assert!(
+                ch.len() <= 2 * upsample::BATCH,
+                "a batch holds its seeds' points only"
+            );
+            joined.concat(ch).unwrap();
+        }
+        assert_eq!(joined.len(), 3 * c.len());
+        assert_eq!(joined.positions, whole.cloud.positions);
+        assert_eq!(joined.normals, whole.cloud.normals);
+        assert_eq!(joined.attributes, whole.cloud.attributes);
+        // Only a plain upsample streams.
+        let sharp: Stage =
+            serde_json::from_str(r#"{"stage":"upsample","factor":3,"sharpness":true}"#).unwrap();
+        let e = upsample_streamed(c, &sharp, &p, |_| Ok::<(), PipelineError>(())).unwrap_err();
+        assert_eq!(e.code(), "bad-pipeline");
     }
 
     #[test]

@@ -1116,6 +1116,38 @@ fn upsample_keeps_the_input_first_and_counts_exactly_with_a_factor() {
         ],
         "1 to 256",
     );
+    // An output format it cannot write fails before the work, and leaves nothing behind.
+    assert_bad_input(
+        &[
+            "upsample",
+            &f.p("s.ply"),
+            "-o",
+            &f.p("y.obj"),
+            "--factor",
+            "4",
+        ],
+        ".ply, .bin, .xyz",
+    );
+    assert!(!f.root.join("y.obj").exists());
+    // The streamed output reads back whole in another format too.
+    ok(&[
+        "upsample",
+        &f.p("s.ply"),
+        "-o",
+        &f.p("x4s.xyz"),
+        "--factor",
+        "4",
+    ]);
+    let c = std::fs::read_to_string(f.p("x4s.xyz")).unwrap();
+    assert_eq!(c.lines().count(), 4 * n);
+    for (i, (x, y)) in b.lines().zip(c.lines()).enumerate() {
+        let xyz = |l: &str| l.split(' ').take(3).collect::<Vec<_>>().join(" ");
+        assert_eq!(
+            xyz(x),
+            xyz(y),
+            "the same points in .xyz as in .ply, line {i}"
+        );
+    }
     std::fs::write(f.p("few.xyz"), "0 0 0\n1 0 0\n0 1 0\n1 1 0\n").unwrap();
     let o = crease(&["upsample", &f.p("few.xyz"), "-o", &f.p("y.ply")]);
     let err = String::from_utf8_lossy(&o.stderr);

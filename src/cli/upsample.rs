@@ -1,10 +1,12 @@
 //! `crease upsample`: super-resolution by heightmap translation (thesis §5.2).
 
-use super::args::StageIo;
+use super::args::{flag_error, StageIo};
 use super::CliError;
 use crate::core::progress::Progress;
 use crate::features::upsample::Mode;
-use crate::pipeline::{defaults, Stage};
+use crate::io::stream::Sink;
+use crate::io::WriteOptions;
+use crate::pipeline::{self, defaults, Stage};
 
 /// Arguments of `crease upsample`. The output holds the input points in input order, then the
 /// new points, all with normals.
@@ -32,7 +34,8 @@ pub struct Args {
     sharpness_model: String,
 }
 
-/// Runs the `upsample` stage.
+/// Runs the `upsample` stage. Without `--sharpness` the output is written batch by batch as it
+/// is made, so a large output is never held in memory.
 pub fn run(a: Args, progress: &Progress) -> Result<(), CliError> {
     let stage = Stage::Upsample {
         mode: a.mode,
@@ -41,5 +44,21 @@ pub fn run(a: Args, progress: &Progress) -> Result<(), CliError> {
         model: a.model,
         sharpness_model: a.sharpness_model,
     };
-    a.io.apply(stage, progress)
+    if a.sharpness {
+        // The field is refined on the whole new cloud, so that path holds it.
+        return a.io.apply(stage, progress);
+    }
+    stage.validate().map_err(flag_error)?;
+    let opts = WriteOptions {
+        ascii: a.io.ascii,
+        ..Default::default()
+    };
+    // Opened first, so a bad output name fails before the work.
+    let mut sink = Sink::create(&a.io.output, &opts)?;
+    let cloud = a.io.read.read(&a.io.input)?;
+    pipeline::upsample_streamed(cloud, &stage, progress, |chunk| {
+        sink.write(chunk).map_err(CliError::from)
+    })?;
+    sink.finish()?;
+    Ok(())
 }

@@ -211,6 +211,27 @@ impl PointCloud {
         }
     }
 
+    /// A cloud with no points and this one's columns, normals (if any) and georef: the
+    /// template of a chunk written after this cloud.
+    pub fn empty_like(&self) -> PointCloud {
+        PointCloud {
+            positions: Vec::new(),
+            normals: self.normals.as_ref().map(|_| Vec::new()),
+            attributes: self
+                .attributes
+                .iter()
+                .map(|a| Attribute {
+                    name: a.name.clone(),
+                    data: match a.data {
+                        AttrData::F32(_) => AttrData::F32(Vec::new()),
+                        AttrData::U32(_) => AttrData::U32(Vec::new()),
+                    },
+                })
+                .collect(),
+            georef: self.georef,
+        }
+    }
+
     /// The world coordinate of point `i` in f64 (its position plus the origin, if any).
     pub fn world(&self, i: usize) -> DVec3 {
         match &self.georef {

@@ -199,6 +199,15 @@ impl Model {
         let mut builder = builder
             .with_intra_threads(threads)
             .map_err(|e| InferError::Runtime(e.to_string()))?;
+        // Between runs the caller builds the next batch's maps on the same cores, and runtime
+        // threads left spinning would take them: sharpness took 17.4 s with spinning and
+        // 15.5–16.1 s without on 100,000 points. The U-Net's runs are long (92% of its time)
+        // and it was 2–3% faster with spinning (docs/results.md).
+        let spin =
+            entry.representation.get("name").and_then(|n| n.as_str()) == Some("sparse-heightmap");
+        builder = builder
+            .with_intra_op_spinning(spin)
+            .map_err(|e| InferError::Runtime(e.to_string()))?;
         let session = builder
             .commit_from_memory(&bytes)
             .map_err(|e| InferError::ModelFile {

@@ -26,8 +26,10 @@ pub const DEFAULT_MODEL: &str = "upsample-unet";
 pub const MIN_POINTS: usize = 50;
 /// Largest total factor.
 pub const MAX_FACTOR: usize = 256;
-/// Seeds per inference batch (bounds the memory of the maps).
-const BATCH: usize = 1024;
+/// Seeds per inference batch. The runtime's memory grows with it (peak RSS 924 MB at 1,024,
+/// 269 MB at 256, 110 MB at 64 on 20,000 points at 4×) and 256 was the fastest
+/// (docs/results.md).
+pub const BATCH: usize = 256;
 /// Neighbours whose projections bound a seed's cell.
 const CELL_NEIGHBOURS: usize = 10;
 /// Half side of the square a cell is clipped to, in δ (open borders of a scan stay bounded).
@@ -297,9 +299,175 @@ fn cell_step(factor: usize) -> f32 {
     1.0 / (3.0 * (factor as f32).sqrt()).ceil().max(8.0)
 }
 
+/// The new points of a cloud batch by batch ([`BATCH`] seeds each, in seed order), so that a
+/// caller can write them out without holding them all: every point's dense map from the
+/// model, read off by the mode's grid or, with a factor, inside the point's cell.
+pub struct Batches<'a> {
+    positions: &'a [Vec3],
+    normals: &'a [Vec3],
+    tree: &'a KdTree,
+    delta: f32,
+    params: Params,
+    model: &'a Model,
+    progress: &'a Progress,
+    size: usize,
+    input: Vec<f32>,
+    next: usize,
+}
+
+impl<'a> Batches<'a> {
+    /// The batches of the cloud `positions` (with oriented `normals`, k-d `tree`, spacing
+    /// `delta`); fails when `model` is not a super-resolution model.
+    pub fn new(
+        positions: &'a [Vec3],
+        normals: &'a [Vec3],
+        tree: &'a KdTree,
+        delta: f32,
+        params: &Params,
+        model: &'a Model,
+        progress: &'a Progress,
+    ) -> Result<Self, InferError> {
+        let size = map_size(model)?;
+        Ok(Self {
+            positions,
+            normals,
+            tree,
+            delta,
+            params: *params,
+            model,
+            progress,
+            size,
+            input: vec![0f32; BATCH.min(positions.len().max(1)) * size * size],
+            next: 0,
+        })
+    }
+
+    fn frame(&self, i: usize) -> Frame {
+        Frame::new(self.positions[i], self.normals[i], 0.0)
+    }
+
+    /// Per-seed offsets in δ: the mode's grid, or factor − 1 points in the seed's cell. The
+    /// input is area-uniform on average, so each seed stands for the same area; per-seed
+    /// estimates (a k-th neighbour distance, the cell's area) were measured to bias the count
+    /// on thin parts, whose cells are clipped small (docs/results.md).
+    fn offsets(&self, i: usize) -> Vec<(f32, f32)> {
+        match self.params.factor {
+            Some(factor) => {
+                let want = factor - 1;
+                let (pos, nrm, tree, delta) = (self.positions, self.normals, self.tree, self.delta);
+                // A cell too small for its points is sampled more finely.
+                let mut step = cell_step(factor);
+                let mut cl = cell(pos, nrm, tree, &self.frame(i), delta, step);
+                for _ in 0..4 {
+                    if cl.cand.len() >= want {
+                        break;
+                    }
+                    step *= 0.5;
+                    cl = cell(pos, nrm, tree, &self.frame(i), delta, step);
+                }
+                let mut picked = spread(&cl, want);
+                // Only a cell with no room at all (every neighbour on the seed) is left short:
+                // its points go on the seed, so the count holds.
+                picked.resize(want, (0.0, 0.0));
+                picked
+            }
+            None => {
+                let (m, h) = self.params.mode.grid();
+                let c = (m as f32 - 1.0) * 0.5;
+                (0..m * m)
+                    .map(|j| (((j % m) as f32 - c) * h, ((j / m) as f32 - c) * h))
+                    .collect()
+            }
+        }
+    }
+
+    /// The new points of seeds `start..start + b`.
+    fn batch(&mut self, start: usize, b: usize) -> Result<Upsampled, InferError> {
+        let (k, positions, normals, tree) = (self.size, self.positions, self.normals, self.tree);
+        let radius = self.params.mode.radius() * self.delta;
+        let hp = HeightmapParams {
+            size: k,
+            radius,
+            max_neighbours: MAX_NEIGHBOURS_SPARSE,
+            seed: 0,
+        };
+        let mut input = std::mem::take(&mut self.input);
+        let me = &*self;
+        input[..b * k * k]
+            .par_chunks_mut(k * k)
+            .enumerate()
+            .for_each_init(Scratch::default, |s, (j, row)| {
+                let i = start + j;
+                heightmap::sparse_into(
+                    positions,
+                    Some(normals),
+                    tree,
+                    i,
+                    &me.frame(i),
+                    &hp,
+                    s,
+                    row,
+                );
+            });
+        let dense = self.model.run(&[b, 1, k, k], &input[..b * k * k]);
+        self.input = input;
+        let dense = dense?;
+        if dense.len() < b * k * k {
+            return Err(InferError::Run {
+                name: self.model.entry.name.clone(),
+                message: format!("returned {} values for {b} maps of {k}×{k}", dense.len()),
+            });
+        }
+        let me = &*self;
+        let pts: Vec<Vec<(Vec3, Vec3)>> = (0..b)
+            .into_par_iter()
+            .map(|j| {
+                let i = start + j;
+                let map = DenseMap {
+                    frame: me.frame(i),
+                    radius,
+                    size: k,
+                    values: &dense[j * k * k..(j + 1) * k * k],
+                };
+                let scale = me.delta / radius;
+                me.offsets(i)
+                    .into_iter()
+                    .map(|(u, v)| map.point(u * scale, v * scale))
+                    .collect()
+            })
+            .collect();
+        let mut out = Upsampled::default();
+        for (j, ps) in pts.into_iter().enumerate() {
+            for (q, nq) in ps {
+                out.positions.push(q);
+                out.normals.push(nq);
+                out.seeds.push((start + j) as u32);
+            }
+        }
+        Ok(out)
+    }
+}
+
+impl Iterator for Batches<'_> {
+    type Item = Result<Upsampled, InferError>;
+
+    /// The next batch; `None` after the last one or once the run is cancelled.
+    fn next(&mut self) -> Option<Self::Item> {
+        let n = self.positions.len();
+        if self.next >= n || self.progress.is_cancelled() {
+            return None;
+        }
+        let (start, b) = (self.next, BATCH.min(n - self.next));
+        self.next += b;
+        let out = self.batch(start, b);
+        self.progress
+            .report("upsample", (start + b) as f32 / n as f32);
+        Some(out)
+    }
+}
+
 /// New points for the cloud `positions` (with oriented `normals`, k-d `tree`, spacing
-/// `delta`): every point's dense map from `model`, read off by the mode's grid or, with a
-/// factor, inside the point's cell.
+/// `delta`), all [`Batches`] gathered.
 pub fn upsample(
     positions: &[Vec3],
     normals: &[Vec3],
@@ -309,95 +477,12 @@ pub fn upsample(
     model: &Model,
     progress: &Progress,
 ) -> Result<Upsampled, InferError> {
-    let k = map_size(model)?;
-    let n = positions.len();
-    let radius = p.mode.radius() * delta;
-    let frame = |i: usize| Frame::new(positions[i], normals[i], 0.0);
-    let hp = HeightmapParams {
-        size: k,
-        radius,
-        max_neighbours: MAX_NEIGHBOURS_SPARSE,
-        seed: 0,
-    };
-    // Per-seed offsets in δ: the mode's grid, or factor − 1 points in the seed's cell. The
-    // input is area-uniform on average, so each seed stands for the same area; per-seed
-    // estimates (a k-th neighbour distance, the cell's area) were measured to bias the count
-    // on thin parts, whose cells are clipped small (docs/results.md).
-    let offsets = |i: usize| -> Vec<(f32, f32)> {
-        match p.factor {
-            Some(factor) => {
-                let want = factor - 1;
-                // A cell too small for its points is sampled more finely.
-                let mut step = cell_step(factor);
-                let mut cl = cell(positions, normals, tree, &frame(i), delta, step);
-                for _ in 0..4 {
-                    if cl.cand.len() >= want {
-                        break;
-                    }
-                    step *= 0.5;
-                    cl = cell(positions, normals, tree, &frame(i), delta, step);
-                }
-                let mut picked = spread(&cl, want);
-                // Only a cell with no room at all (every neighbour on the seed) is left short:
-                // its points go on the seed, so the count holds.
-                picked.resize(want, (0.0, 0.0));
-                picked
-            }
-            None => {
-                let (m, h) = p.mode.grid();
-                let c = (m as f32 - 1.0) * 0.5;
-                (0..m * m)
-                    .map(|j| (((j % m) as f32 - c) * h, ((j / m) as f32 - c) * h))
-                    .collect()
-            }
-        }
-    };
     let mut out = Upsampled::default();
-    let mut input = vec![0f32; BATCH * k * k];
-    for start in (0..n).step_by(BATCH) {
-        if progress.is_cancelled() {
-            break;
-        }
-        let b = BATCH.min(n - start);
-        input[..b * k * k]
-            .par_chunks_mut(k * k)
-            .enumerate()
-            .for_each_init(Scratch::default, |s, (j, row)| {
-                let i = start + j;
-                heightmap::sparse_into(positions, Some(normals), tree, i, &frame(i), &hp, s, row);
-            });
-        let dense = model.run(&[b, 1, k, k], &input[..b * k * k])?;
-        if dense.len() < b * k * k {
-            return Err(InferError::Run {
-                name: model.entry.name.clone(),
-                message: format!("returned {} values for {b} maps of {k}×{k}", dense.len()),
-            });
-        }
-        let pts: Vec<Vec<(Vec3, Vec3)>> = (0..b)
-            .into_par_iter()
-            .map(|j| {
-                let i = start + j;
-                let map = DenseMap {
-                    frame: frame(i),
-                    radius,
-                    size: k,
-                    values: &dense[j * k * k..(j + 1) * k * k],
-                };
-                let scale = delta / radius;
-                offsets(i)
-                    .into_iter()
-                    .map(|(u, v)| map.point(u * scale, v * scale))
-                    .collect()
-            })
-            .collect();
-        for (j, ps) in pts.into_iter().enumerate() {
-            for (q, nq) in ps {
-                out.positions.push(q);
-                out.normals.push(nq);
-                out.seeds.push((start + j) as u32);
-            }
-        }
-        progress.report("upsample", (start + b) as f32 / n as f32);
+    for b in Batches::new(positions, normals, tree, delta, p, model, progress)? {
+        let b = b?;
+        out.positions.extend(b.positions);
+        out.normals.extend(b.normals);
+        out.seeds.extend(b.seeds);
     }
     Ok(out)
 }
