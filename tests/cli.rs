@@ -1036,6 +1036,15 @@ fn ply_points(path: &str) -> usize {
     json(&out)["points"].as_u64().unwrap() as usize
 }
 
+/// Asserts that the .xyz texts `a` and `b` hold the same positions, line by line, over the
+/// shorter one (normals are re-normalised on reading, so only positions compare exactly).
+fn same_positions(a: &str, b: &str) {
+    let xyz = |l: &str| l.split(' ').take(3).collect::<Vec<_>>().join(" ");
+    for (i, (x, y)) in a.lines().zip(b.lines()).enumerate() {
+        assert_eq!(xyz(x), xyz(y), "line {i}");
+    }
+}
+
 #[test]
 fn upsample_keeps_the_input_first_and_counts_exactly_with_a_factor() {
     let f = Fixture::new();
@@ -1078,11 +1087,7 @@ fn upsample_keeps_the_input_first_and_counts_exactly_with_a_factor() {
     ok(&["convert", &f.p("x4.ply"), &f.p("x4.xyz")]);
     let a = std::fs::read_to_string(f.p("s.xyz")).unwrap();
     let b = std::fs::read_to_string(f.p("x4.xyz")).unwrap();
-    // (Normals are re-normalised on reading, so only the positions are compared exactly.)
-    for (i, (x, y)) in a.lines().zip(b.lines()).enumerate() {
-        let xyz = |l: &str| l.split(' ').take(3).collect::<Vec<_>>().join(" ");
-        assert_eq!(xyz(x), xyz(y), "line {i}");
-    }
+    same_positions(&a, &b);
     assert_eq!(b.lines().count(), 4 * n);
     // New points lie near the sphere.
     let e = json(&ok(&[
@@ -1093,41 +1098,23 @@ fn upsample_keeps_the_input_first_and_counts_exactly_with_a_factor() {
         "--json",
     ]));
     assert!(e["d2m"]["max"].as_f64().unwrap() < 0.05, "{e}");
-    // Bad input: a factor out of range, too few points.
-    assert_bad_input(
-        &[
+    // Bad input: a factor out of range; an output format it cannot write, which fails before
+    // the work and leaves nothing behind.
+    for (factor, out, needle) in [
+        ("0", "y.ply", "--factor 0"),
+        ("1000", "y.ply", "1 to 256"),
+        ("4", "y.obj", ".ply, .bin, .xyz"),
+    ] {
+        let args = [
             "upsample",
             &f.p("s.ply"),
             "-o",
-            &f.p("y.ply"),
+            &f.p(out),
             "--factor",
-            "0",
-        ],
-        "--factor 0",
-    );
-    assert_bad_input(
-        &[
-            "upsample",
-            &f.p("s.ply"),
-            "-o",
-            &f.p("y.ply"),
-            "--factor",
-            "1000",
-        ],
-        "1 to 256",
-    );
-    // An output format it cannot write fails before the work, and leaves nothing behind.
-    assert_bad_input(
-        &[
-            "upsample",
-            &f.p("s.ply"),
-            "-o",
-            &f.p("y.obj"),
-            "--factor",
-            "4",
-        ],
-        ".ply, .bin, .xyz",
-    );
+            factor,
+        ];
+        assert_bad_input(&args, needle);
+    }
     assert!(!f.root.join("y.obj").exists());
     // The streamed output reads back whole in another format too.
     ok(&[
@@ -1140,14 +1127,7 @@ fn upsample_keeps_the_input_first_and_counts_exactly_with_a_factor() {
     ]);
     let c = std::fs::read_to_string(f.p("x4s.xyz")).unwrap();
     assert_eq!(c.lines().count(), 4 * n);
-    for (i, (x, y)) in b.lines().zip(c.lines()).enumerate() {
-        let xyz = |l: &str| l.split(' ').take(3).collect::<Vec<_>>().join(" ");
-        assert_eq!(
-            xyz(x),
-            xyz(y),
-            "the same points in .xyz as in .ply, line {i}"
-        );
-    }
+    same_positions(&b, &c);
     std::fs::write(f.p("few.xyz"), "0 0 0\n1 0 0\n0 1 0\n1 1 0\n").unwrap();
     let o = crease(&["upsample", &f.p("few.xyz"), "-o", &f.p("y.ply")]);
     let err = String::from_utf8_lossy(&o.stderr);
