@@ -922,6 +922,8 @@ pub fn upsample_streamed<E: From<PipelineError>>(
     r.need(stage.name(), upsample::MIN_POINTS)?;
     r.ensure_normals(progress)?;
     let m = infer::cached(model).map_err(PipelineError::from)?;
+    // A model of another kind fails before anything is written.
+    upsample::map_size(&m).map_err(PipelineError::from)?;
     r.used(&m);
     let pca = r.model_normals("upsample", progress)?;
     emit(&r.cloud)?;
@@ -1010,40 +1012,65 @@ mod tests {
 
     #[test]
     fn a_streamed_upsample_writes_the_cloud_a_whole_run_holds_in_batches() {
-        let mut c = sample_uniform(&shapes::icosphere(1.0, 3), 3 * upsample::BATCH / 2, 2);
-        c.normals = None;
-        let tag: Vec<u32> = (0..c.len() as u32).collect();
-        c.set_attribute("tag", AttrData::U32(tag)).unwrap();
+        let sampled = sample_uniform(&shapes::icosphere(1.0, 3), 3 * upsample::BATCH / 2, 2);
+        let tag: Vec<u32> = (0..sampled.len() as u32).collect();
         let up: Stage = serde_json::from_str(r#"{"stage":"upsample","factor":3}"#).unwrap();
         let p = Progress::hidden();
-        let whole = run(c.clone(), std::slice::from_ref(&up), &p).unwrap();
-        let mut chunks: Vec<PointCloud> = Vec::new();
-        let ran = upsample_streamed(c.clone(), &up, &p, |chunk| {
-            chunks.push(chunk.clone());
-            Ok::<(), PipelineError>(())
-        })
-        .unwrap();
-        assert_eq!(ran, whole.ran, "the same stages and models");
-        // The input (with the normals it was given) first, then one chunk per batch of seeds.
-        assert_eq!(chunks.len(), 1 + c.len().div_ceil(upsample::BATCH));
-        assert_eq!(chunks[0].positions, c.positions);
-        let mut joined = chunks[0].clone();
-        for ch in chunks.drain(1..) {
-            assert!(
-                ch.len() <= 2 * upsample::BATCH,
-                "a batch holds its seeds' points only"
+        // With the mesh's normals (the model reads PCA normals, and the given ones are written),
+        // and without normals (the run computes them).
+        for given in [true, false] {
+            let mut c = sampled.clone();
+            if !given {
+                c.normals = None;
+            }
+            c.set_attribute("tag", AttrData::U32(tag.clone())).unwrap();
+            let whole = run(c.clone(), std::slice::from_ref(&up), &p).unwrap();
+            let mut chunks: Vec<PointCloud> = Vec::new();
+            let ran = upsample_streamed(c.clone(), &up, &p, |chunk| {
+                chunks.push(chunk.clone());
+                Ok::<(), PipelineError>(())
+            })
+            .unwrap();
+            assert_eq!(ran, whole.ran, "the same stages and models");
+            // The input first, then one chunk per batch of seeds.
+            assert_eq!(chunks.len(), 1 + c.len().div_ceil(upsample::BATCH));
+            assert_eq!(chunks[0].positions, c.positions);
+            if given {
+                assert_eq!(chunks[0].normals, c.normals);
+            }
+            let mut joined = chunks[0].clone();
+            for ch in chunks.drain(1..) {
+                assert!(
+                    ch.len() <= 2 * upsample::BATCH,
+                    "a batch holds its seeds' points only"
+                );
+                joined.concat(ch).unwrap();
+            }
+            assert_eq!(joined.len(), 3 * c.len());
+            assert_eq!(
+                joined.positions, whole.cloud.positions,
+                "given normals: {given}"
             );
-            joined.concat(ch).unwrap();
+            assert_eq!(joined.normals, whole.cloud.normals);
+            assert_eq!(joined.attributes, whole.cloud.attributes);
         }
-        assert_eq!(joined.len(), 3 * c.len());
-        assert_eq!(joined.positions, whole.cloud.positions);
-        assert_eq!(joined.normals, whole.cloud.normals);
-        assert_eq!(joined.attributes, whole.cloud.attributes);
-        // Only a plain upsample streams.
+        // Only a plain upsample streams, and only with a super-resolution model; either fails
+        // before anything is written.
+        let mut wrote = 0;
+        let mut count = |_: &PointCloud| {
+            wrote += 1;
+            Ok::<(), PipelineError>(())
+        };
         let sharp: Stage =
             serde_json::from_str(r#"{"stage":"upsample","factor":3,"sharpness":true}"#).unwrap();
-        let e = upsample_streamed(c, &sharp, &p, |_| Ok::<(), PipelineError>(())).unwrap_err();
+        let e = upsample_streamed(sampled.clone(), &sharp, &p, &mut count).unwrap_err();
         assert_eq!(e.code(), "bad-pipeline");
+        let other: Stage =
+            serde_json::from_str(r#"{"stage":"upsample","factor":3,"model":"sharpness-hm-stn"}"#)
+                .unwrap();
+        let e = upsample_streamed(sampled, &other, &p, &mut count).unwrap_err();
+        assert_eq!(e.code(), "model-error");
+        assert_eq!(wrote, 0);
     }
 
     #[test]

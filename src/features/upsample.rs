@@ -138,7 +138,7 @@ impl DenseMap<'_> {
 }
 
 /// The side k of the model's maps, checked against the contract this build produces.
-fn map_size(model: &Model) -> Result<usize, InferError> {
+pub fn map_size(model: &Model) -> Result<usize, InferError> {
     let r = &model.entry.representation;
     let bad = |message: String| InferError::Representation {
         name: model.entry.name.clone(),
