@@ -893,68 +893,92 @@ pub fn run(cloud: PointCloud, stages: &[Stage], progress: &Progress) -> Result<R
     Ok(r)
 }
 
-/// Runs an `upsample` stage without `sharpness` on `cloud` and hands the output to `emit`
-/// chunk by chunk: the input with its normals first, then each batch of new points, with the
-/// input's columns (0 for the new points). The upsampled cloud is never held whole, so the
-/// memory is the input's and one batch's; returns what ran.
+/// True for the stages whose output can go out batch by batch ([`Run::stream`]): an
+/// `upsample` without `sharpness`.
+pub fn streams(stage: &Stage) -> bool {
+    matches!(
+        stage,
+        Stage::Upsample {
+            sharpness: false,
+            ..
+        }
+    )
+}
+
+/// [`Run::stream`] on a fresh run of `cloud`.
 pub fn upsample_streamed<E: From<PipelineError>>(
     cloud: PointCloud,
     stage: &Stage,
     progress: &Progress,
-    mut emit: impl FnMut(&PointCloud) -> Result<(), E>,
+    emit: impl FnMut(&PointCloud) -> Result<(), E>,
 ) -> Result<RanWith, E> {
-    stage.validate()?;
-    let Stage::Upsample {
-        mode,
-        factor,
-        sharpness: false,
-        model,
-        ..
-    } = stage
-    else {
-        return Err(PipelineError::BadPipeline(
-            "only an upsample stage without sharpness is streamed; run the others with `run`"
-                .into(),
-        )
-        .into());
-    };
-    let mut r = Run::new(cloud);
-    r.need(stage.name(), upsample::MIN_POINTS)?;
-    r.ensure_normals(progress)?;
-    let m = infer::cached(model).map_err(PipelineError::from)?;
-    // A model of another kind fails before anything is written.
-    upsample::map_size(&m).map_err(PipelineError::from)?;
-    r.used(&m);
-    let pca = r.model_normals("upsample", progress)?;
-    emit(&r.cloud)?;
-    let template = r.cloud.empty_like();
-    if pca.is_some() {
-        // Written: only the positions and the model's normals are read from here on.
-        r.cloud.normals = None;
-        r.cloud.attributes.clear();
+    Run::new(cloud).stream(stage, progress, emit)
+}
+
+impl Run {
+    /// Runs `stage` (one that [`streams`]) as the run's last and hands the output to `emit`
+    /// chunk by chunk: the cloud with its normals first, then each batch of new points, with
+    /// the cloud's columns (0 for the new points). The upsampled cloud is never held whole, so
+    /// the memory is the cloud's and one batch's; returns what ran.
+    pub fn stream<E: From<PipelineError>>(
+        mut self,
+        stage: &Stage,
+        progress: &Progress,
+        mut emit: impl FnMut(&PointCloud) -> Result<(), E>,
+    ) -> Result<RanWith, E> {
+        stage.validate()?;
+        let Stage::Upsample {
+            mode,
+            factor,
+            sharpness: false,
+            model,
+            ..
+        } = stage
+        else {
+            return Err(PipelineError::BadPipeline(
+                "only an upsample stage without sharpness is streamed; run the others with `run`"
+                    .into(),
+            )
+            .into());
+        };
+        self.need(stage.name(), upsample::MIN_POINTS)?;
+        self.ensure_normals(progress)?;
+        let m = infer::cached(model).map_err(PipelineError::from)?;
+        // A model of another kind fails before anything is written.
+        upsample::map_size(&m).map_err(PipelineError::from)?;
+        self.used(&m);
+        let pca = self.model_normals("upsample", progress)?;
+        emit(&self.cloud)?;
+        let template = self.cloud.empty_like();
+        if pca.is_some() {
+            // Written: only the positions and the model's normals are read from here on.
+            self.cloud.normals = None;
+            self.cloud.attributes.clear();
+        }
+        let nrm = match &pca {
+            Some(n) => n.as_slice(),
+            None => normals_of(&self.cloud, "upsample")?,
+        };
+        let Index { tree, delta } = index(&mut self.index, &self.cloud.positions);
+        let p = upsample::Params {
+            mode: *mode,
+            factor: *factor,
+        };
+        let pos = &self.cloud.positions;
+        let batches = upsample::Batches::new(pos, nrm, tree, *delta, &p, &m, progress)
+            .map_err(PipelineError::from)?;
+        for b in batches {
+            let b = b.map_err(PipelineError::from)?;
+            let mut chunk = template.clone();
+            chunk.append(&b.positions, &b.normals);
+            emit(&chunk)?;
+        }
+        if progress.is_cancelled() {
+            return Err(PipelineError::Cancelled.into());
+        }
+        self.ran.stages.push(stage.resolved());
+        Ok(self.ran)
     }
-    let nrm = match &pca {
-        Some(n) => n.as_slice(),
-        None => normals_of(&r.cloud, "upsample")?,
-    };
-    let Index { tree, delta } = index(&mut r.index, &r.cloud.positions);
-    let p = upsample::Params {
-        mode: *mode,
-        factor: *factor,
-    };
-    let batches = upsample::Batches::new(&r.cloud.positions, nrm, tree, *delta, &p, &m, progress)
-        .map_err(PipelineError::from)?;
-    for b in batches {
-        let b = b.map_err(PipelineError::from)?;
-        let mut chunk = template.clone();
-        chunk.append(&b.positions, &b.normals);
-        emit(&chunk)?;
-    }
-    if progress.is_cancelled() {
-        return Err(PipelineError::Cancelled.into());
-    }
-    r.ran.stages.push(stage.resolved());
-    Ok(r.ran)
 }
 
 #[cfg(test)]

@@ -869,6 +869,11 @@ async fn each_stage_gives_the_same_bytes_through_the_cli_and_the_api() {
                 cli_out == result_bytes(&s, &id, "ply").await,
                 "{stage}: CLI and API outputs differ"
             );
+            // A streamed upsample counts what it wrote.
+            if let Some(f) = serde_json::from_str::<Value>(stage).unwrap()["factor"].as_u64() {
+                let input = j["input"]["points"].as_u64().unwrap();
+                assert_eq!(j["result"]["points"].as_u64(), Some(f * input), "{stage}");
+            }
         }
     }
 }

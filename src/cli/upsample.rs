@@ -44,8 +44,8 @@ pub fn run(a: Args, progress: &Progress) -> Result<(), CliError> {
         model: a.model,
         sharpness_model: a.sharpness_model,
     };
-    if a.sharpness {
-        // The field is refined on the whole new cloud, so that path holds it.
+    if !pipeline::streams(&stage) {
+        // With --sharpness the field is refined on the whole new cloud, so that path holds it.
         return a.io.apply(stage, progress);
     }
     stage.validate().map_err(flag_error)?;

@@ -12,6 +12,8 @@ use super::blob::{BlobKey, BlobKind};
 use super::store::{JobFailure, JobRecord, JobState};
 use super::{lifecycle, now_ms, App};
 use crate::core::progress::Progress;
+use crate::io::stream::Sink;
+use crate::io::{IoError, WriteOptions};
 use crate::pipeline::{self, PipelineError};
 
 /// Worker loop `n`: claim, run, repeat; sleeps until woken or for one second when idle.
@@ -40,8 +42,26 @@ pub async fn run(app: Arc<App>, n: usize) {
 
 enum Outcome {
     Done(Box<pipeline::Run>),
+    /// The last stage wrote the result cloud of `points` to the staging file `file` as it ran.
+    Streamed {
+        ran: pipeline::RanWith,
+        points: usize,
+        file: std::path::PathBuf,
+    },
     Failed(JobFailure),
     Cancelled,
+}
+
+/// Why a streamed last stage stopped.
+enum StreamFail {
+    Stage(PipelineError),
+    Write(IoError),
+}
+
+impl From<PipelineError> for StreamFail {
+    fn from(e: PipelineError) -> Self {
+        StreamFail::Stage(e)
+    }
 }
 
 fn failure(code: &str, message: impl Into<String>) -> JobFailure {
@@ -92,7 +112,7 @@ async fn execute(app: &Arc<App>, job: JobRecord) {
         Ok(bytes) => {
             let (app2, stages, p2) = (app.clone(), job.spec.pipeline.clone(), progress.clone());
             let task = tokio::task::spawn_blocking(move || {
-                run_stages(&app2, &bytes, &stages, &p2, &current)
+                run_stages(&app2, uuid, &bytes, &stages, &p2, &current)
             });
             match tokio::time::timeout(app.config.job_timeout, task).await {
                 Ok(Ok(o)) => o,
@@ -127,6 +147,17 @@ async fn execute(app: &Arc<App>, job: JobRecord) {
                 None,
             ),
         },
+        Outcome::Streamed { ran, points, file } => {
+            let key = BlobKey::new(BlobKind::Result, uuid);
+            match app.blobs.put_file(&key, &file).await {
+                Ok(()) => (JobState::Succeeded, None, Some((points as u64, ran))),
+                Err(e) => (
+                    JobState::Failed,
+                    Some(failure("result-unwritable", e.to_string())),
+                    None,
+                ),
+            }
+        }
         Outcome::Failed(f) => (JobState::Failed, Some(f), None),
         Outcome::Cancelled => (
             JobState::Cancelled,
@@ -152,6 +183,7 @@ async fn execute(app: &Arc<App>, job: JobRecord) {
 
 fn run_stages(
     app: &App,
+    uuid: uuid::Uuid,
     bytes: &[u8],
     stages: &[pipeline::Stage],
     progress: &Progress,
@@ -164,18 +196,52 @@ fn run_stages(
     if let Err(e) = pipeline::Stage::validate_all(stages) {
         return Outcome::Failed(failure(e.code(), e.to_string()));
     }
+    let stage_failed = |e: PipelineError| match e {
+        PipelineError::Cancelled => Outcome::Cancelled,
+        e => Outcome::Failed(failure(e.code(), e.to_string())),
+    };
+    // A last stage that streams writes the result as it runs, so it is never held whole.
+    let (head, last) = match stages.split_last() {
+        Some((last, head)) if pipeline::streams(last) => (head, Some(last)),
+        _ => (stages, None),
+    };
     let mut run = pipeline::Run::new(cloud);
-    for stage in stages {
+    let begin = |stage: &pipeline::Stage| {
         if let Ok(mut c) = current.lock() {
             *c = stage.name().to_string();
         }
-        let t = Instant::now();
-        match run.stage(stage, progress) {
-            Ok(()) => {}
-            Err(PipelineError::Cancelled) => return Outcome::Cancelled,
-            Err(e) => return Outcome::Failed(failure(e.code(), e.to_string())),
+        Instant::now()
+    };
+    for stage in head {
+        let t = begin(stage);
+        if let Err(e) = run.stage(stage, progress) {
+            return stage_failed(e);
         }
         lifecycle::stage_done(app, stage.name(), t.elapsed().as_secs_f64());
+    }
+    if let Some(stage) = last {
+        let t = begin(stage);
+        let file = app.blobs.staging().join(format!("result-{uuid}.ply"));
+        let unwritable = |e: IoError| Outcome::Failed(failure("result-unwritable", e.to_string()));
+        let mut sink = match Sink::create(&file, &WriteOptions::default()) {
+            Ok(s) => s,
+            Err(e) => return unwritable(e),
+        };
+        let mut points = 0;
+        let streamed = run.stream(stage, progress, |chunk| {
+            points += chunk.len();
+            sink.write(chunk).map_err(StreamFail::Write)
+        });
+        let ran = match streamed {
+            Ok(ran) => ran,
+            Err(StreamFail::Stage(e)) => return stage_failed(e),
+            Err(StreamFail::Write(e)) => return unwritable(e),
+        };
+        if let Err(e) = sink.finish() {
+            return unwritable(e);
+        }
+        lifecycle::stage_done(app, stage.name(), t.elapsed().as_secs_f64());
+        return Outcome::Streamed { ran, points, file };
     }
     if progress.is_cancelled() {
         return Outcome::Cancelled;
