@@ -1104,6 +1104,7 @@ fn upsample_keeps_the_input_first_and_counts_exactly_with_a_factor() {
         ("0", "y.ply", "--factor 0"),
         ("1000", "y.ply", "1 to 256"),
         ("4", "y.obj", ".ply, .bin, .xyz"),
+        ("4", "no/such/y.ply", "does not exist; create it first"),
     ] {
         let args = [
             "upsample",

@@ -176,6 +176,21 @@ impl Sink {
                 path: path.to_path_buf(),
                 expected: super::CLOUD_OUTPUTS,
             })?;
+        // A missing folder is found now, not after the work that fills the sink.
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            if !dir.is_dir() {
+                return Err(IoError::Write {
+                    path: path.to_path_buf(),
+                    source: std::io::Error::new(
+                        std::io::ErrorKind::NotFound,
+                        format!(
+                            "the folder {} does not exist; create it first",
+                            dir.display()
+                        ),
+                    ),
+                });
+            }
+        }
         Ok(Self {
             path: path.to_path_buf(),
             tmp: tmp_beside(path, "tmp"),
