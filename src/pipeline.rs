@@ -736,10 +736,8 @@ impl Run {
         sharpness: bool,
         progress: &Progress,
     ) -> Result<(), PipelineError> {
-        let m = infer::cached(model)?;
-        self.used(&m);
+        let (m, pca) = self.upsample_model(model, progress)?;
         let s_in = sharpness.then(|| self.sharpness_column());
-        let pca = self.model_normals("upsample", progress)?;
         let given = normals_of(&self.cloud, "upsample")?;
         let Index { tree, delta } = index(&mut self.index, &self.cloud.positions);
         let nrm = pca.as_deref().unwrap_or(given);
@@ -760,6 +758,20 @@ impl Run {
             let _ = self.cloud.set_attribute("sharpness", AttrData::F32(s));
         }
         Ok(())
+    }
+
+    /// The super-resolution model `model`, checked to be one (so a wrong one fails before any
+    /// work), recorded as used, with the PCA normals it reads when the cloud's are not those.
+    fn upsample_model(
+        &mut self,
+        model: &str,
+        progress: &Progress,
+    ) -> Result<(std::sync::Arc<infer::Model>, Option<Vec<glam::Vec3>>), PipelineError> {
+        let m = infer::cached(model)?;
+        upsample::map_size(&m)?;
+        self.used(&m);
+        let pca = self.model_normals("upsample", progress)?;
+        Ok((m, pca))
     }
 
     /// The field `carried` from the input (spacing `d_in`) to the upsampled cloud, in the new
@@ -943,11 +955,7 @@ impl Run {
         };
         self.need(stage.name(), upsample::MIN_POINTS)?;
         self.ensure_normals(progress)?;
-        let m = infer::cached(model).map_err(PipelineError::from)?;
-        // A model of another kind fails before anything is written.
-        upsample::map_size(&m).map_err(PipelineError::from)?;
-        self.used(&m);
-        let pca = self.model_normals("upsample", progress)?;
+        let (m, pca) = self.upsample_model(model, progress)?;
         emit(&self.cloud)?;
         let template = self.cloud.empty_like();
         if pca.is_some() {

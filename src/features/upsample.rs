@@ -303,16 +303,22 @@ fn cell_step(factor: usize) -> f32 {
 /// caller can write them out without holding them all: every point's dense map from the
 /// model, read off by the mode's grid or, with a factor, inside the point's cell.
 pub struct Batches<'a> {
+    seeds: Seeds<'a>,
+    progress: &'a Progress,
+    /// The sparse maps of one batch, reused.
+    input: Vec<f32>,
+    next: usize,
+}
+
+/// What every batch reads: the cloud, the settings and the model.
+struct Seeds<'a> {
     positions: &'a [Vec3],
     normals: &'a [Vec3],
     tree: &'a KdTree,
     delta: f32,
     params: Params,
     model: &'a Model,
-    progress: &'a Progress,
     size: usize,
-    input: Vec<f32>,
-    next: usize,
 }
 
 impl<'a> Batches<'a> {
@@ -329,19 +335,23 @@ impl<'a> Batches<'a> {
     ) -> Result<Self, InferError> {
         let size = map_size(model)?;
         Ok(Self {
-            positions,
-            normals,
-            tree,
-            delta,
-            params: *params,
-            model,
+            seeds: Seeds {
+                positions,
+                normals,
+                tree,
+                delta,
+                params: *params,
+                model,
+                size,
+            },
             progress,
-            size,
             input: vec![0f32; BATCH.min(positions.len().max(1)) * size * size],
             next: 0,
         })
     }
+}
 
+impl Seeds<'_> {
     fn frame(&self, i: usize) -> Frame {
         Frame::new(self.positions[i], self.normals[i], 0.0)
     }
@@ -381,9 +391,9 @@ impl<'a> Batches<'a> {
         }
     }
 
-    /// The new points of seeds `start..start + b`.
-    fn batch(&mut self, start: usize, b: usize) -> Result<Upsampled, InferError> {
-        let (k, positions, normals, tree) = (self.size, self.positions, self.normals, self.tree);
+    /// The new points of seeds `start..start + b`, their sparse maps built in `input`.
+    fn batch(&self, input: &mut [f32], start: usize, b: usize) -> Result<Upsampled, InferError> {
+        let k = self.size;
         let radius = self.params.mode.radius() * self.delta;
         let hp = HeightmapParams {
             size: k,
@@ -391,46 +401,34 @@ impl<'a> Batches<'a> {
             max_neighbours: MAX_NEIGHBOURS_SPARSE,
             seed: 0,
         };
-        let mut input = std::mem::take(&mut self.input);
-        let me = &*self;
-        input[..b * k * k]
+        let input = &mut input[..b * k * k];
+        input
             .par_chunks_mut(k * k)
             .enumerate()
             .for_each_init(Scratch::default, |s, (j, row)| {
                 let i = start + j;
-                heightmap::sparse_into(
-                    positions,
-                    Some(normals),
-                    tree,
-                    i,
-                    &me.frame(i),
-                    &hp,
-                    s,
-                    row,
-                );
+                let (pos, nrm) = (self.positions, Some(self.normals));
+                heightmap::sparse_into(pos, nrm, self.tree, i, &self.frame(i), &hp, s, row);
             });
-        let dense = self.model.run(&[b, 1, k, k], &input[..b * k * k]);
-        self.input = input;
-        let dense = dense?;
+        let dense = self.model.run(&[b, 1, k, k], input)?;
         if dense.len() < b * k * k {
             return Err(InferError::Run {
                 name: self.model.entry.name.clone(),
                 message: format!("returned {} values for {b} maps of {k}×{k}", dense.len()),
             });
         }
-        let me = &*self;
         let pts: Vec<Vec<(Vec3, Vec3)>> = (0..b)
             .into_par_iter()
             .map(|j| {
                 let i = start + j;
                 let map = DenseMap {
-                    frame: me.frame(i),
+                    frame: self.frame(i),
                     radius,
                     size: k,
                     values: &dense[j * k * k..(j + 1) * k * k],
                 };
-                let scale = me.delta / radius;
-                me.offsets(i)
+                let scale = self.delta / radius;
+                self.offsets(i)
                     .into_iter()
                     .map(|(u, v)| map.point(u * scale, v * scale))
                     .collect()
@@ -453,13 +451,13 @@ impl Iterator for Batches<'_> {
 
     /// The next batch; `None` after the last one or once the run is cancelled.
     fn next(&mut self) -> Option<Self::Item> {
-        let n = self.positions.len();
+        let n = self.seeds.positions.len();
         if self.next >= n || self.progress.is_cancelled() {
             return None;
         }
         let (start, b) = (self.next, BATCH.min(n - self.next));
         self.next += b;
-        let out = self.batch(start, b);
+        let out = self.seeds.batch(&mut self.input, start, b);
         self.progress
             .report("upsample", (start + b) as f32 / n as f32);
         Some(out)
