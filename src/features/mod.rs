@@ -13,5 +13,6 @@ pub mod sharpness;
 pub mod sheets;
 pub mod smooth;
 pub mod sphere_fit;
+pub mod stragglers;
 pub mod upsample;
 pub mod variation;

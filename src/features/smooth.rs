@@ -18,6 +18,7 @@ use crate::features::field::Field;
 use crate::features::refit;
 use crate::features::sheets::{self, SheetScratch};
 use crate::features::sphere_fit;
+use crate::features::stragglers;
 use crate::local::grid::{self, GridParams, RadialGrid};
 
 /// Default smoothing radius R, in δ.
@@ -541,6 +542,9 @@ pub struct Smoothed {
     /// Points left where they were: their neighbourhood within R is degenerate (all duplicates
     /// of one position, or on one line), so no surface can be fitted to it.
     pub degenerate: usize,
+    /// Points the passes left off the surface and [`stragglers::reproject`] put back
+    /// (`Method::Sheets` only).
+    pub stragglers: usize,
 }
 
 /// A neighbourhood whose second principal spread is under this share of its first is a line
@@ -778,8 +782,8 @@ fn smooth_ordered(
         degenerate: stuck.iter().filter(|&&d| d).count(),
         ..Smoothed::default()
     };
+    let tree = KdTree::new(&pos);
     if params.place_edges && !progress.is_cancelled() {
-        let tree = KdTree::new(&pos);
         let f = Field::new(&pos, &nrm, sharpness, &tree, delta);
         let placed = if params.method == Method::Sheets {
             let inputs = edge_points::Inputs {
@@ -797,6 +801,11 @@ fn smooth_ordered(
             res.edge_normals.push(n);
             res.edge_sharpness.push(s);
         }
+    }
+    // After the edge points: it moves points on a crease along a face, off the crease line
+    // the edge points start from (clean val coverage 84.3% → 76.6% when it ran first).
+    if params.method == Method::Sheets && !progress.is_cancelled() {
+        res.stragglers = stragglers::reproject(&mut pos, &mut nrm, &tree, &stuck, delta, progress);
     }
     res.positions = pos;
     res.normals = nrm;
@@ -1045,6 +1054,36 @@ mod tests {
                 "{method:?}: rms {before} -> {after}"
             );
         }
+    }
+
+    #[test]
+    fn regression_an_outlier_too_far_for_a_sheet_is_put_back_on_the_surface() {
+        // Val part 2000005 at 3δ kept its farthest sample (12.5δ of the clean cloud off) where
+        // it was: within R its neighbours' weight was under a sheet's minimum, so it had none.
+        let mut pts = noisy_grid_plane(60, 0.05, 3);
+        let out_at = 30 * 60 + 30;
+        // 7.7δ off a plane of spacing δ = 0.1: inside R = 8δ, but its few neighbours there
+        // weigh too little for a sheet.
+        pts[out_at].z = 0.77;
+        let mut nrm = vec![Vec3::Z; pts.len()];
+        nrm[out_at] = Vec3::new(0.6, 0.0, 0.8);
+        let s = vec![0.0; pts.len()];
+        let params = Params {
+            method: Method::Sheets,
+            iterations: Method::Sheets.default_iterations(),
+            place_edges: false,
+            ..Params::default()
+        };
+        let out = smooth_arrays(&pts, &nrm, &s, 0.1, &params, None, &Progress::hidden());
+        let z = out.positions[out_at].z;
+        assert!(z.abs() < 0.05, "the outlier ended {z} off the plane");
+        assert!(out.stragglers >= 1);
+        let worst = out
+            .positions
+            .iter()
+            .map(|p| p.z.abs())
+            .fold(0.0f32, f32::max);
+        assert!(worst < 0.1, "some point ended {worst} off the plane");
     }
 
     /// 6,000 samples of the unit sphere with 0.5δ of noise along the normals, their exact
