@@ -5,6 +5,7 @@
 //! does not.
 
 use glam::Vec3;
+use rayon::prelude::*;
 
 use crate::core::normals;
 use crate::core::progress::Progress;
@@ -69,15 +70,18 @@ pub fn reproject(
         (ids, far, (pos[i] - c).dot(vecs[0]).abs())
     });
     let off: Vec<bool> = (0..n)
+        .into_par_iter()
         .map(|i| {
             let (ids, far, h) = &local[i];
             if keep[i] || *far == 0.0 {
                 return false;
             }
-            let mut fars: Vec<f32> = ids[1..].iter().map(|&j| local[j as usize].1).collect();
+            let mut fars = [0.0f32; K];
+            for (f, &j) in fars.iter_mut().zip(&ids[1..]) {
+                *f = local[j as usize].1;
+            }
             fars.sort_unstable_by(f32::total_cmp);
-            let median = fars[fars.len() / 2];
-            *h > OFF_PLANE * delta || *far > ISOLATED * median
+            *h > OFF_PLANE * delta || *far > ISOLATED * fars[K / 2]
         })
         .collect();
     let mut moved = 0;
