@@ -782,9 +782,14 @@ fn smooth_ordered(
         degenerate: stuck.iter().filter(|&&d| d).count(),
         ..Smoothed::default()
     };
-    let tree = KdTree::new(&pos);
-    if params.place_edges && !progress.is_cancelled() {
-        let f = Field::new(&pos, &nrm, sharpness, &tree, delta);
+    let straggle = params.method == Method::Sheets;
+    // One tree over the smoothed points for the edge points and the stragglers, when either runs.
+    let tree = (params.place_edges || straggle).then(|| KdTree::new(&pos));
+    if let Some(tree) = tree
+        .as_ref()
+        .filter(|_| params.place_edges && !progress.is_cancelled())
+    {
+        let f = Field::new(&pos, &nrm, sharpness, tree, delta);
         let placed = if params.method == Method::Sheets {
             let inputs = edge_points::Inputs {
                 smoothed: &f.cloud,
@@ -804,8 +809,11 @@ fn smooth_ordered(
     }
     // After the edge points: it moves points on a crease along a face, off the crease line
     // the edge points start from (clean val coverage 84.3% → 76.6% when it ran first).
-    if params.method == Method::Sheets && !progress.is_cancelled() {
-        res.stragglers = stragglers::reproject(&mut pos, &mut nrm, &tree, &stuck, delta, progress);
+    if let Some(tree) = tree
+        .as_ref()
+        .filter(|_| straggle && !progress.is_cancelled())
+    {
+        res.stragglers = stragglers::reproject(&mut pos, &mut nrm, tree, &stuck, delta, progress);
     }
     res.positions = pos;
     res.normals = nrm;

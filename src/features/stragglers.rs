@@ -18,7 +18,8 @@ const K: usize = 16;
 const PLANE_K: usize = 8;
 
 /// A point farther than this from the plane of its nearest neighbours is off the surface, in δ.
-/// Chosen on the val split (docs/results.md): 0.7 and 1.0 fixed fewer of the worst points.
+/// Chosen on the val split (docs/results.md); 0.7 and 1.0 fixed fewer of the worst points in
+/// a prototype on the same outputs.
 pub const OFF_PLANE: f32 = 0.5;
 
 /// A point whose `PLANE_K`-th neighbour is this many times farther than its neighbours' is
