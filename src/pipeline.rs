@@ -201,6 +201,8 @@ pub enum Stage {
     },
 }
 
+pub mod tiled;
+
 /// The default of every stage parameter; the CLI's flags use the same functions.
 pub mod defaults {
     use crate::core::{mls, normals};
@@ -925,6 +927,41 @@ pub fn upsample_streamed<E: From<PipelineError>>(
     emit: impl FnMut(&PointCloud) -> Result<(), E>,
 ) -> Result<RanWith, E> {
     Run::new(cloud).stream(stage, progress, emit)
+}
+
+/// Runs `stage` (one that [`streams`]) on the cloud in a file, reading it tile by tile so
+/// that memory stays flat however large it is ([`tiled::upsample`]): `open` reads the file
+/// afresh (it must hold normals), `max_tile` bounds a tile's points, `scratch` holds the tile
+/// files. `emit` gets what [`upsample_streamed`] would hand it.
+pub fn upsample_tiled<E: From<PipelineError> + From<crate::io::IoError>>(
+    open: impl Fn() -> Result<crate::io::stream::Source, crate::io::IoError>,
+    stage: &Stage,
+    max_tile: u64,
+    scratch: &std::path::Path,
+    progress: &Progress,
+    emit: impl FnMut(&PointCloud) -> Result<(), E>,
+) -> Result<tiled::Tiled, E> {
+    stage.validate()?;
+    let Stage::Upsample {
+        mode,
+        factor,
+        sharpness: false,
+        model,
+        ..
+    } = stage
+    else {
+        return Err(PipelineError::BadPipeline(
+            "only an upsample stage without sharpness runs in tiles".into(),
+        )
+        .into());
+    };
+    let m = infer::cached(model).map_err(PipelineError::from)?;
+    upsample::map_size(&m).map_err(PipelineError::from)?;
+    let p = upsample::Params {
+        mode: *mode,
+        factor: *factor,
+    };
+    tiled::upsample(open, &p, &m, max_tile, scratch, progress, emit)
 }
 
 impl Run {

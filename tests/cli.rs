@@ -1068,6 +1068,48 @@ fn upsample_keeps_the_input_first_and_counts_exactly_with_a_factor() {
         "4",
     ]);
     assert_eq!(ply_points(&f.p("x4.ply")), 4 * n);
+    // Read and upsampled in tiles of 300 points: the same bytes, and no tile files left.
+    for (input, extra) in [("s.ply", None), ("s.bin", Some("xyzn"))] {
+        if let Some(layout) = extra {
+            ok(&[
+                "convert",
+                &f.p("s.ply"),
+                &f.p(input),
+                "--out-layout",
+                layout,
+            ]);
+        }
+        let mut args = vec!["upsample", &f.p(input)]
+            .into_iter()
+            .map(String::from)
+            .collect::<Vec<_>>();
+        if let Some(layout) = extra {
+            args.extend(["--layout".into(), layout.into()]);
+        }
+        for (tile, out) in [("300", "t.ply"), ("0", "w.ply")] {
+            let mut a = args.clone();
+            a.extend([
+                "-o".into(),
+                f.p(out),
+                "--factor".into(),
+                "4".into(),
+                "--tile".into(),
+                tile.into(),
+            ]);
+            ok(&a.iter().map(String::as_str).collect::<Vec<_>>());
+        }
+        let (t, w) = (
+            std::fs::read(f.p("t.ply")).unwrap(),
+            std::fs::read(f.p("w.ply")).unwrap(),
+        );
+        assert!(t == w, "{input}: tiled and whole outputs differ");
+        let left: Vec<_> = std::fs::read_dir(&f.root)
+            .unwrap()
+            .filter_map(|e| e.ok())
+            .filter(|e| e.file_name().to_string_lossy().contains(".tiles"))
+            .collect();
+        assert!(left.is_empty(), "{left:?}");
+    }
     ok(&[
         "upsample",
         &f.p("s.ply"),

@@ -5,7 +5,9 @@ use super::CliError;
 use crate::core::progress::Progress;
 use crate::features::upsample::Mode;
 use crate::io::stream::Sink;
+use crate::io::stream::Source;
 use crate::io::WriteOptions;
+use crate::pipeline::tiled::Scratch;
 use crate::pipeline::{self, defaults, Stage};
 
 /// Arguments of `crease upsample`. The output holds the input points in input order, then the
@@ -32,6 +34,10 @@ pub struct Args {
     /// Sharpness model, used with --sharpness for the input when it has no `sharpness`.
     #[arg(long, default_value_t = defaults::model())]
     sharpness_model: String,
+    /// Points per tile: a binary PLY or .bin input with normals and more points than this is
+    /// read and upsampled tile by tile, in flat memory (same output); 0 reads it whole.
+    #[arg(long, value_name = "POINTS", default_value_t = pipeline::tiled::TILE_POINTS)]
+    tile: u64,
 }
 
 /// Runs the `upsample` stage. Without `--sharpness` the output is written batch by batch as it
@@ -55,10 +61,41 @@ pub fn run(a: Args, progress: &Progress) -> Result<(), CliError> {
     };
     // Opened first, so a bad output name fails before the work.
     let mut sink = Sink::create(&a.io.output, &opts)?;
+    let read = a.io.read.read_options();
+    let open = || Source::open_chunked(&a.io.input, &read);
+    if a.tile > 0 && tiles(open()?, a.tile)? {
+        let scratch = Scratch::beside(&a.io.output)?;
+        let r =
+            pipeline::upsample_tiled(open, &stage, a.tile, scratch.path(), progress, |chunk| {
+                sink.write(chunk).map_err(CliError::from)
+            })?;
+        sink.finish()?;
+        if r.short > 0 {
+            eprintln!(
+                "note: {} isolated points had neighbours beyond their tile's halo; the new points near them may differ slightly from a run with --tile 0",
+                r.short
+            );
+        }
+        return Ok(());
+    }
     let cloud = a.io.read.read(&a.io.input)?;
     pipeline::upsample_streamed(cloud, &stage, progress, |chunk| {
         sink.write(chunk).map_err(CliError::from)
     })?;
     sink.finish()?;
     Ok(())
+}
+
+/// True when `src` is worth reading in tiles of `tile` points: it streams, holds more points
+/// than a tile and carries normals (a cloud without them is read whole, so that its normals
+/// are oriented over the whole surface).
+fn tiles(mut src: Source, tile: u64) -> Result<bool, CliError> {
+    if !src.streams()
+        || src
+            .announced()
+            .is_none_or(|n| n <= tile || n > u32::MAX as u64)
+    {
+        return Ok(false);
+    }
+    Ok(src.next_chunk()?.is_some_and(|c| c.normals.is_some()))
 }

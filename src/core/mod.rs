@@ -13,3 +13,4 @@ pub mod scan;
 pub mod seed;
 pub mod shapes;
 pub mod spatial;
+pub mod tiles;

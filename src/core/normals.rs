@@ -123,15 +123,27 @@ pub fn pca_toward(
     reference: &[Vec3],
     progress: &Progress,
 ) -> Vec<Vec3> {
+    pca_toward_reach(positions, tree, k, reference, progress)
+        .into_iter()
+        .map(|(n, _)| n)
+        .collect()
+}
+
+/// [`pca_toward`] with each normal's reach: the distance to its `k`-th neighbour (input
+/// units), which tells a tile whether its halo held every neighbour.
+pub fn pca_toward_reach(
+    positions: &[Vec3],
+    tree: &KdTree,
+    k: usize,
+    reference: &[Vec3],
+    progress: &Progress,
+) -> Vec<(Vec3, f32)> {
     let k = k.max(3);
     progress.map_indexed(positions.len(), "normals: PCA", |i| {
         let nb = tree.knn(positions[i], k);
+        let reach = nb.last().map_or(0.0, |(_, d2)| d2.sqrt());
         let n = pca_normal(positions, nb.iter().map(|(j, _)| *j));
-        if n.dot(reference[i]) < 0.0 {
-            -n
-        } else {
-            n
-        }
+        (if n.dot(reference[i]) < 0.0 { -n } else { n }, reach)
     })
 }
 

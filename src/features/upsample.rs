@@ -308,6 +308,8 @@ pub struct Batches<'a> {
     /// The sparse maps of one batch, reused.
     input: Vec<f32>,
     next: usize,
+    /// The seeds to run (indices into the cloud), when not all of them.
+    only: Option<&'a [u32]>,
 }
 
 /// What every batch reads: the cloud, the settings and the model.
@@ -319,6 +321,9 @@ struct Seeds<'a> {
     params: Params,
     model: &'a Model,
     size: usize,
+    /// Each point's index in the whole cloud, when this cloud is a tile of it: what seeds the
+    /// random choices and numbers the new points' seeds.
+    ids: Option<&'a [u32]>,
 }
 
 impl<'a> Batches<'a> {
@@ -343,11 +348,22 @@ impl<'a> Batches<'a> {
                 params: *params,
                 model,
                 size,
+                ids: None,
             },
             progress,
             input: vec![0f32; BATCH.min(positions.len().max(1)) * size * size],
             next: 0,
+            only: None,
         })
+    }
+
+    /// Runs only the seeds `seeds` (ascending indices into the cloud), for a tile whose other
+    /// points are its halo; `ids` gives every point's index in the whole cloud, so that each
+    /// seed makes the points it would make in the whole cloud.
+    pub fn tile(mut self, seeds: &'a [u32], ids: &'a [u32]) -> Self {
+        self.only = Some(seeds);
+        self.seeds.ids = Some(ids);
+        self
     }
 }
 
@@ -391,8 +407,15 @@ impl Seeds<'_> {
         }
     }
 
-    /// The new points of seeds `start..start + b`, their sparse maps built in `input`.
-    fn batch(&self, input: &mut [f32], start: usize, b: usize) -> Result<Upsampled, InferError> {
+    /// The index in the whole cloud of point `i`.
+    fn id(&self, i: usize) -> usize {
+        self.ids.map_or(i, |g| g[i] as usize)
+    }
+
+    /// The new points of the seeds `which` (indices into the cloud), their sparse maps built
+    /// in `input`.
+    fn batch(&self, input: &mut [f32], which: &[u32]) -> Result<Upsampled, InferError> {
+        let b = which.len();
         let k = self.size;
         let radius = self.params.mode.radius() * self.delta;
         let hp = HeightmapParams {
@@ -406,9 +429,11 @@ impl Seeds<'_> {
             .par_chunks_mut(k * k)
             .enumerate()
             .for_each_init(Scratch::default, |s, (j, row)| {
-                let i = start + j;
+                let i = which[j] as usize;
                 let (pos, nrm) = (self.positions, Some(self.normals));
-                heightmap::sparse_into(pos, nrm, self.tree, i, &self.frame(i), &hp, s, row);
+                // The index only seeds the choice among many neighbours.
+                let (tree, f, id) = (self.tree, &self.frame(i), self.id(i));
+                heightmap::sparse_into(pos, nrm, tree, id, f, &hp, s, row);
             });
         let dense = self.model.run(&[b, 1, k, k], input)?;
         if dense.len() < b * k * k {
@@ -420,7 +445,7 @@ impl Seeds<'_> {
         let pts: Vec<Vec<(Vec3, Vec3)>> = (0..b)
             .into_par_iter()
             .map(|j| {
-                let i = start + j;
+                let i = which[j] as usize;
                 let map = DenseMap {
                     frame: self.frame(i),
                     radius,
@@ -439,7 +464,7 @@ impl Seeds<'_> {
             for (q, nq) in ps {
                 out.positions.push(q);
                 out.normals.push(nq);
-                out.seeds.push((start + j) as u32);
+                out.seeds.push(self.id(which[j] as usize) as u32);
             }
         }
         Ok(out)
@@ -451,13 +476,21 @@ impl Iterator for Batches<'_> {
 
     /// The next batch; `None` after the last one or once the run is cancelled.
     fn next(&mut self) -> Option<Self::Item> {
-        let n = self.seeds.positions.len();
+        let n = self.only.map_or(self.seeds.positions.len(), |o| o.len());
         if self.next >= n || self.progress.is_cancelled() {
             return None;
         }
         let (start, b) = (self.next, BATCH.min(n - self.next));
         self.next += b;
-        let out = self.seeds.batch(&mut self.input, start, b);
+        let all: Vec<u32>;
+        let which = match self.only {
+            Some(o) => &o[start..start + b],
+            None => {
+                all = (start as u32..(start + b) as u32).collect();
+                &all
+            }
+        };
+        let out = self.seeds.batch(&mut self.input, which);
         self.progress
             .report("upsample", (start + b) as f32 / n as f32);
         Some(out)

@@ -84,3 +84,53 @@ pub fn to_bytes(cloud: &PointCloud, layout: BinLayout) -> Result<Vec<u8>, String
     }
     Ok(out)
 }
+
+/// `.bin` records read in chunks, for files too large to hold whole.
+pub struct BinChunks {
+    file: std::io::BufReader<std::fs::File>,
+    layout: BinLayout,
+    total: usize,
+    left: usize,
+    buf: Vec<u8>,
+}
+
+impl BinChunks {
+    /// Opens `path`; a size that is not a whole number of records is an error.
+    pub fn open(path: &std::path::Path, layout: BinLayout) -> Result<Self, String> {
+        let file = std::fs::File::open(path).map_err(|e| e.to_string())?;
+        let size = file.metadata().map_err(|e| e.to_string())?.len();
+        let rec = (record_floats(layout) * 4) as u64;
+        if !size.is_multiple_of(rec) {
+            return Err(format!(
+                "size {size} bytes is not a whole number of {rec}-byte {layout:?} records; check the layout (--layout, or ?layout= for the service)"
+            ));
+        }
+        Ok(Self {
+            file: std::io::BufReader::new(file),
+            layout,
+            total: (size / rec) as usize,
+            left: (size / rec) as usize,
+            buf: Vec::new(),
+        })
+    }
+
+    /// Records in the file.
+    pub fn count(&self) -> usize {
+        self.total
+    }
+
+    /// The next at most `max` records; `Ok(None)` after the last.
+    pub fn next_chunk(&mut self, max: usize) -> Result<Option<PointCloud>, String> {
+        use std::io::Read;
+        if self.left == 0 {
+            return Ok(None);
+        }
+        let n = self.left.min(max.max(1));
+        self.buf.resize(n * record_floats(self.layout) * 4, 0);
+        self.file
+            .read_exact(&mut self.buf)
+            .map_err(|e| format!("records end early: {e}"))?;
+        self.left -= n;
+        parse(&self.buf, self.layout).map(Some)
+    }
+}

@@ -467,6 +467,109 @@ pub fn parse(bytes: &[u8]) -> Result<PlyData, String> {
     Ok(out)
 }
 
+/// The vertex element of a binary PLY read in chunks: what `crease upsample` streams from a
+/// large file. Only a file whose first element is `vertex`, made of scalars with float
+/// coordinates and no signed integer column, streams; [`PlyChunks::open`] says `None` for the
+/// others, which [`parse`] reads whole (their georef and column types need every row).
+pub struct PlyChunks {
+    file: std::io::BufReader<std::fs::File>,
+    def: ElementDef,
+    types: Vec<Ty>,
+    rec: usize,
+    be: bool,
+    left: usize,
+    buf: Vec<u8>,
+}
+
+impl PlyChunks {
+    /// Opens `path` and reads its header; `Ok(None)` when the file does not stream.
+    pub fn open(path: &std::path::Path) -> Result<Option<Self>, String> {
+        let file = std::fs::File::open(path).map_err(|e| e.to_string())?;
+        let size = file.metadata().map_err(|e| e.to_string())?.len();
+        let parser = Parser::<DefaultElement>::new();
+        let mut reader = Reader::new(std::io::BufReader::new(file));
+        let header = parser
+            .read_header(&mut reader)
+            .map_err(|e| format!("invalid PLY header: {}", first_line(&e)))?;
+        let mut file = reader.into_inner();
+        let Some(def) = header.elements.values().next().cloned() else {
+            return Ok(None);
+        };
+        let Some(types) = scalar_layout(&def) else {
+            return Ok(None);
+        };
+        let coord_or_unsigned =
+            def.properties
+                .values()
+                .zip(&types)
+                .all(|(p, t)| match slot_of(&p.name) {
+                    Some(Slot::Pos(_)) => *t != Ty::F64,
+                    Some(_) => true,
+                    None => !matches!(t, Ty::I8 | Ty::I16 | Ty::I32),
+                });
+        if header.encoding == Encoding::Ascii
+            || def.name != "vertex"
+            || def.properties.is_empty()
+            || !coord_or_unsigned
+        {
+            return Ok(None);
+        }
+        VertexSink::new(&def)?;
+        use std::io::Seek;
+        let at = file.stream_position().map_err(|e| e.to_string())?;
+        let rec: usize = types.iter().map(|t| scalar_size(*t)).sum();
+        let remaining = size.saturating_sub(at);
+        if (def.count as u64)
+            .checked_mul(rec as u64)
+            .is_none_or(|n| n > remaining)
+        {
+            return Err(format!(
+                "header announces {} '{}' elements ({rec} bytes each) but only {remaining} bytes follow",
+                def.count, def.name
+            ));
+        }
+        Ok(Some(Self {
+            file,
+            left: def.count,
+            def,
+            types,
+            rec,
+            be: header.encoding == Encoding::BinaryBigEndian,
+            buf: Vec::new(),
+        }))
+    }
+
+    /// Vertices the header announces.
+    pub fn count(&self) -> usize {
+        self.def.count
+    }
+
+    /// The next at most `max` vertices; `Ok(None)` after the last.
+    pub fn next_chunk(&mut self, max: usize) -> Result<Option<PointCloud>, String> {
+        use std::io::Read;
+        if self.left == 0 {
+            return Ok(None);
+        }
+        let n = self.left.min(max.max(1));
+        self.buf.resize(n * self.rec, 0);
+        self.file
+            .read_exact(&mut self.buf)
+            .map_err(|e| format!("vertex data ends early: {e}"))?;
+        self.left -= n;
+        let mut sink = VertexSink::new(&self.def)?;
+        sink.reserve(n);
+        for row in self.buf.chunks_exact(self.rec) {
+            let mut off = 0;
+            for (k, t) in self.types.iter().enumerate() {
+                sink.set(k, read_scalar(&row[off..], *t, self.be));
+                off += scalar_size(*t);
+            }
+            sink.end_row();
+        }
+        sink.finish().map(Some)
+    }
+}
+
 struct Column<'a> {
     name: &'a str,
     ty: Ty,

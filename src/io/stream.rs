@@ -1,13 +1,16 @@
 //! Chunked reading and writing, so that `crease info` and `crease convert` run in bounded
 //! memory on scanner files of any size: LAS/LAZ stream in chunks of at most
-//! [`las::CHUNK`] points, E57 one scan at a time; other formats are read whole (one chunk).
+//! [`las::CHUNK`] points, E57 one scan at a time, binary PLY vertices and `.bin` records
+//! [`CHUNK`] at a time; other formats are read whole (one chunk).
 
 use std::fs::File;
 use std::io::{BufReader, BufWriter, Write};
 use std::path::{Path, PathBuf};
 
+use super::bin::BinChunks;
 use super::e57::{E57Chunks, E57Info};
 use super::las::{self, LasChunks, LasInfo, LasSink};
+use super::ply::PlyChunks;
 use super::{bin, format_of, ply, xyz, Format, IoError, ReadOptions, WriteOptions};
 use glam::DVec3;
 
@@ -23,8 +26,13 @@ pub enum HeaderFacts {
     E57(E57Info),
 }
 
+/// Points per chunk of a streamed PLY or `.bin` file.
+pub const CHUNK: usize = 262_144;
+
 enum Inner {
     Las(Box<LasChunks>),
+    Ply(Box<PlyChunks>),
+    Bin(Box<BinChunks>),
     E57(Box<E57Chunks<BufReader<File>>>),
     Whole(Option<PointCloud>),
 }
@@ -37,8 +45,19 @@ pub struct Source {
 }
 
 impl Source {
-    /// Opens `path` (format by extension) and reads its header.
+    /// Opens `path` (format by extension) and reads its header. PLY and `.bin` files are read
+    /// whole, so a LAS output's grid spans the whole cloud (see [`Source::open_chunked`]).
     pub fn open(path: &Path, opts: &ReadOptions) -> Result<Self, IoError> {
+        Self::open_with(path, opts, false)
+    }
+
+    /// Like [`Source::open`], but binary PLY vertices (see [`PlyChunks`]) and `.bin` records
+    /// come [`CHUNK`] at a time too: for readers that never hold the cloud.
+    pub fn open_chunked(path: &Path, opts: &ReadOptions) -> Result<Self, IoError> {
+        Self::open_with(path, opts, true)
+    }
+
+    fn open_with(path: &Path, opts: &ReadOptions, chunked: bool) -> Result<Self, IoError> {
         let malformed = |message: String| IoError::Malformed {
             path: path.to_path_buf(),
             message,
@@ -64,6 +83,19 @@ impl Source {
                 exists()?;
                 Inner::E57(Box::new(E57Chunks::open(path).map_err(malformed)?))
             }
+            Format::Ply if chunked => {
+                exists()?;
+                match PlyChunks::open(path).map_err(malformed)? {
+                    Some(p) => Inner::Ply(Box::new(p)),
+                    None => Inner::Whole(Some(super::read_cloud(path, opts)?)),
+                }
+            }
+            Format::Bin if chunked => {
+                exists()?;
+                Inner::Bin(Box::new(
+                    BinChunks::open(path, opts.layout).map_err(malformed)?,
+                ))
+            }
             _ => Inner::Whole(Some(super::read_cloud(path, opts)?)),
         };
         Ok(Self {
@@ -78,7 +110,7 @@ impl Source {
         match &self.inner {
             Inner::Las(l) => Some(HeaderFacts::Las(l.info())),
             Inner::E57(e) => Some(HeaderFacts::E57(e.info())),
-            Inner::Whole(_) => None,
+            _ => None,
         }
     }
 
@@ -87,8 +119,15 @@ impl Source {
         match &self.inner {
             Inner::Las(l) => Some(l.len()),
             Inner::E57(e) => Some(e.records()),
+            Inner::Ply(p) => Some(p.count() as u64),
+            Inner::Bin(b) => Some(b.count() as u64),
             Inner::Whole(c) => c.as_ref().map(|c| c.len() as u64),
         }
+    }
+
+    /// True when the file is read in chunks rather than whole.
+    pub fn streams(&self) -> bool {
+        !matches!(self.inner, Inner::Whole(_))
     }
 
     /// The LAS grid step (world units) for outputs of a source that streams in several chunks
@@ -115,6 +154,8 @@ impl Source {
         let chunk = match &mut self.inner {
             Inner::Las(l) => l.next_chunk().map_err(malformed)?,
             Inner::E57(e) => e.next_chunk().map_err(malformed)?,
+            Inner::Ply(p) => p.next_chunk(CHUNK).map_err(malformed)?,
+            Inner::Bin(b) => b.next_chunk(CHUNK).map_err(malformed)?,
             Inner::Whole(c) => return Ok(c.take()),
         };
         let Some(mut chunk) = chunk else {
@@ -241,7 +282,8 @@ impl Sink {
                 SinkKind::Ply {
                     body: BufWriter::new(file(&body_path)?),
                     body_path,
-                    template: chunk.clone(),
+                    // The header needs the columns only; a copy of the rows would be held to the end.
+                    template: chunk.empty_like(),
                     rows: 0,
                     ascii: self.opts.ascii,
                 }
