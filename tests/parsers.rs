@@ -209,4 +209,61 @@ proptest! {
             prop_assert_eq!(back.attribute("sharpness"), c.attribute("sharpness"));
         }
     }
+
+    #[test]
+    fn chunked_ply_and_bin_read_what_a_whole_parse_reads(c in cloud_strategy(), max in 1usize..17) {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("c.ply");
+        let bytes = ply::to_bytes(&c, false);
+        std::fs::write(&path, &bytes).unwrap();
+        let whole = ply::parse(&bytes).unwrap().cloud;
+        match ply::PlyChunks::open(&path).unwrap() {
+            Some(mut r) => {
+                prop_assert_eq!(r.count(), c.len());
+                let mut got = PointCloud::default();
+                let mut first = true;
+                while let Some(chunk) = r.next_chunk(max).unwrap() {
+                    prop_assert!(chunk.len() <= max);
+                    if first {
+                        got = chunk;
+                        first = false;
+                    } else {
+                        got.concat(chunk).unwrap();
+                    }
+                }
+                prop_assert_eq!(got, whole);
+            }
+            // Signed integer columns (`patch` is written as int) are typed by their values.
+            None => prop_assert!(c.attribute("patch").is_some()),
+        }
+        let layout = if c.normals.is_some() { BinLayout::Xyzn } else { BinLayout::Xyz };
+        let path = dir.path().join("c.bin");
+        let bytes = bin::to_bytes(&c, layout).unwrap();
+        std::fs::write(&path, &bytes).unwrap();
+        let mut r = bin::BinChunks::open(&path, layout).unwrap();
+        let mut got = Vec::new();
+        while let Some(chunk) = r.next_chunk(max).unwrap() {
+            got.extend(chunk.positions);
+        }
+        prop_assert_eq!(got, bin::parse(&bytes, layout).unwrap().positions);
+    }
+
+    #[test]
+    fn mutated_or_cut_files_read_in_chunks_never_panic(edits in prop::collection::vec((any::<prop::sample::Index>(), any::<u8>()), 0..8), cut in any::<prop::sample::Index>(), max in 1usize..5) {
+        let dir = tempfile::tempdir().unwrap();
+        let mut b = valid_ply(false);
+        for (i, v) in edits {
+            let k = i.index(b.len());
+            b[k] = v;
+        }
+        let keep = cut.index(b.len() + 1);
+        let path = dir.path().join("m.ply");
+        std::fs::write(&path, &b[..keep]).unwrap();
+        if let Ok(Some(mut r)) = ply::PlyChunks::open(&path) {
+            while let Ok(Some(_)) = r.next_chunk(max) {}
+        }
+        if let Ok(mut r) = bin::BinChunks::open(&path, BinLayout::Xyz) {
+            while let Ok(Some(_)) = r.next_chunk(max) {}
+        }
+    }
 }
