@@ -60,6 +60,16 @@ pub struct Tiled {
     pub short: u64,
 }
 
+/// Hands the heap's free pages back to the system between tiles: glibc keeps freed buffers
+/// of one tile mapped, and the peak crept up as tiles came and went (docs/results.md).
+fn release_freed() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: malloc_trim takes no pointer; it only returns free heap pages to the system.
+    unsafe {
+        libc::malloc_trim(0);
+    }
+}
+
 fn scratch_err(path: &Path) -> impl Fn(std::io::Error) -> IoError + '_ {
     move |source| IoError::Write {
         path: path.to_path_buf(),
@@ -221,6 +231,7 @@ pub fn upsample<E: From<PipelineError> + From<IoError>>(
     }
     let d_est = delta(&sample, &KdTree::new(&sample)) / (n as f32 / sample.len() as f32).sqrt();
     drop(sample);
+    release_freed();
     // Read 2: the counts that place the tiles.
     let mut grid = CountGrid::new(lo, hi);
     let mut src = open()?;
@@ -291,6 +302,8 @@ pub fn upsample<E: From<PipelineError> + From<IoError>>(
                         let nn = tree.knn(p, 2).get(1).map_or(0.0, |r| r.1.sqrt());
                         w.write_all(&nn.to_le_bytes()).map_err(&err)?;
                     }
+                    drop((tile, tree));
+                    release_freed();
                     progress.report(
                         "upsample: spacing",
                         (t + 1) as f32 / tiles.boxes.len() as f32,
@@ -358,6 +371,8 @@ pub fn upsample<E: From<PipelineError> + From<IoError>>(
                 report.new_points += b.positions.len() as u64;
             }
             w.flush().map_err(&err)?;
+            drop((tile, tree, nrm, seeds));
+            release_freed();
             cancelled()?;
             progress.report("upsample: tiles", (t + 1) as f32 / tiles.boxes.len() as f32);
         }
