@@ -63,7 +63,8 @@ pub fn run(a: Args, progress: &Progress) -> Result<(), CliError> {
     let mut sink = Sink::create(&a.io.output, &opts)?;
     let read = a.io.read.read_options();
     let open = || Source::open_chunked(&a.io.input, &read);
-    if a.tile > 0 && tiles(open()?, a.tile)? {
+    let mut src = open()?;
+    if a.tile > 0 && tiles(&mut src, a.tile)? {
         let scratch = Scratch::beside(&a.io.output)?;
         let r =
             pipeline::upsample_tiled(open, &stage, a.tile, scratch.path(), progress, |chunk| {
@@ -78,7 +79,11 @@ pub fn run(a: Args, progress: &Progress) -> Result<(), CliError> {
         }
         return Ok(());
     }
-    let cloud = a.io.read.read(&a.io.input)?;
+    // A file read whole is not read twice.
+    let cloud = match src.into_whole() {
+        Some(c) => c,
+        None => a.io.read.read(&a.io.input)?,
+    };
     pipeline::upsample_streamed(cloud, &stage, progress, |chunk| {
         sink.write(chunk).map_err(CliError::from)
     })?;
@@ -89,7 +94,7 @@ pub fn run(a: Args, progress: &Progress) -> Result<(), CliError> {
 /// True when `src` is worth reading in tiles of `tile` points: it streams, holds more points
 /// than a tile and carries normals (a cloud without them is read whole, so that its normals
 /// are oriented over the whole surface).
-fn tiles(mut src: Source, tile: u64) -> Result<bool, CliError> {
+fn tiles(src: &mut Source, tile: u64) -> Result<bool, CliError> {
     if !src.streams()
         || src
             .announced()

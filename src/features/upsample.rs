@@ -424,9 +424,13 @@ impl Seeds<'_> {
             max_neighbours: MAX_NEIGHBOURS_SPARSE,
             seed: 0,
         };
-        let input = &mut input[..b * k * k];
-        input
-            .par_chunks_mut(k * k)
+        // Every run gets the buffer's full batch (a short one padded with empty maps): ONNX
+        // Runtime keeps memory for each batch shape it meets, and the short last batches of
+        // many tiles made its peak step up (docs/results.md).
+        let full = input.len() / (k * k);
+        input[b * k * k..].fill(0.0);
+        let maps = &mut input[..b * k * k];
+        maps.par_chunks_mut(k * k)
             .enumerate()
             .for_each_init(Scratch::default, |s, (j, row)| {
                 let i = which[j] as usize;
@@ -435,7 +439,7 @@ impl Seeds<'_> {
                 let (tree, f, id) = (self.tree, &self.frame(i), self.id(i));
                 heightmap::sparse_into(pos, nrm, tree, id, f, &hp, s, row);
             });
-        let dense = self.model.run(&[b, 1, k, k], input)?;
+        let dense = self.model.run(&[full, 1, k, k], input)?;
         if dense.len() < b * k * k {
             return Err(InferError::Run {
                 name: self.model.entry.name.clone(),

@@ -125,6 +125,15 @@ impl Source {
         }
     }
 
+    /// The whole cloud of a source that is read whole, not yet taken by
+    /// [`Source::next_chunk`]; `None` for one that streams.
+    pub fn into_whole(self) -> Option<PointCloud> {
+        match self.inner {
+            Inner::Whole(c) => c,
+            _ => None,
+        }
+    }
+
     /// True when the file is read in chunks rather than whole.
     pub fn streams(&self) -> bool {
         !matches!(self.inner, Inner::Whole(_))
