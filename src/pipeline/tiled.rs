@@ -60,8 +60,8 @@ pub struct Tiled {
     pub short: u64,
 }
 
-/// Hands the heap's free pages back to the system between tiles: glibc keeps freed buffers
-/// of one tile mapped, and the peak crept up as tiles came and went (docs/results.md).
+/// Hands the heap's free pages back to the system between tiles, so that a finished tile's
+/// freed buffers do not stay mapped.
 fn release_freed() {
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
     // SAFETY: malloc_trim takes no pointer; it only returns free heap pages to the system.
