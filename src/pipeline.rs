@@ -418,6 +418,11 @@ pub struct RanWith {
     /// (duplicates of one position, or a line).
     #[serde(default)]
     pub unmoved: u64,
+    /// Points the default (`sheets`) smoothing found off the surface after its passes (an
+    /// outlier too far from its neighbours for a surface, or one held past the end of a face)
+    /// and put back onto the tangent plane of the nearest point that is not.
+    #[serde(default)]
+    pub reprojected: u64,
 }
 
 /// The k-d tree and δ of the current positions.
@@ -841,6 +846,7 @@ impl Run {
             smooth::smooth(f, p, graph.as_ref(), progress)
         })?;
         self.ran.unmoved += out.degenerate as u64;
+        self.ran.reprojected += out.stragglers as u64;
         let cloud = &mut self.cloud;
         let n0 = cloud.len();
         let mut edge: Vec<u32> = match cloud.attribute("edge") {
@@ -919,6 +925,30 @@ pub fn streams(stage: &Stage) -> bool {
     )
 }
 
+/// The parameters and model name of a stage that [`streams`], validated; `how` ends the error
+/// for any other stage ("only an upsample stage without sharpness {how}").
+fn streamed<'a>(stage: &'a Stage, how: &str) -> Result<(upsample::Params, &'a str), PipelineError> {
+    stage.validate()?;
+    match stage {
+        Stage::Upsample {
+            mode,
+            factor,
+            sharpness: false,
+            model,
+            ..
+        } => Ok((
+            upsample::Params {
+                mode: *mode,
+                factor: *factor,
+            },
+            model,
+        )),
+        _ => Err(PipelineError::BadPipeline(format!(
+            "only an upsample stage without sharpness {how}"
+        ))),
+    }
+}
+
 /// [`Run::stream`] on a fresh run of `cloud`.
 pub fn upsample_streamed<E: From<PipelineError>>(
     cloud: PointCloud,
@@ -941,26 +971,9 @@ pub fn upsample_tiled<E: From<PipelineError> + From<crate::io::IoError>>(
     progress: &Progress,
     emit: impl FnMut(&PointCloud) -> Result<(), E>,
 ) -> Result<tiled::Tiled, E> {
-    stage.validate()?;
-    let Stage::Upsample {
-        mode,
-        factor,
-        sharpness: false,
-        model,
-        ..
-    } = stage
-    else {
-        return Err(PipelineError::BadPipeline(
-            "only an upsample stage without sharpness runs in tiles".into(),
-        )
-        .into());
-    };
+    let (p, model) = streamed(stage, "runs in tiles")?;
     let m = infer::cached(model).map_err(PipelineError::from)?;
     upsample::map_size(&m).map_err(PipelineError::from)?;
-    let p = upsample::Params {
-        mode: *mode,
-        factor: *factor,
-    };
     tiled::upsample(open, &p, &m, max_tile, scratch, progress, emit)
 }
 
@@ -975,21 +988,7 @@ impl Run {
         progress: &Progress,
         mut emit: impl FnMut(&PointCloud) -> Result<(), E>,
     ) -> Result<RanWith, E> {
-        stage.validate()?;
-        let Stage::Upsample {
-            mode,
-            factor,
-            sharpness: false,
-            model,
-            ..
-        } = stage
-        else {
-            return Err(PipelineError::BadPipeline(
-                "only an upsample stage without sharpness is streamed; run the others with `run`"
-                    .into(),
-            )
-            .into());
-        };
+        let (p, model) = streamed(stage, "is streamed; run the others with `run`")?;
         self.need(stage.name(), upsample::MIN_POINTS)?;
         self.ensure_normals(progress)?;
         let (m, pca) = self.upsample_model(model, progress)?;
@@ -1005,10 +1004,6 @@ impl Run {
             None => normals_of(&self.cloud, "upsample")?,
         };
         let Index { tree, delta } = index(&mut self.index, &self.cloud.positions);
-        let p = upsample::Params {
-            mode: *mode,
-            factor: *factor,
-        };
         let pos = &self.cloud.positions;
         let batches = upsample::Batches::new(pos, nrm, tree, *delta, &p, &m, progress)
             .map_err(PipelineError::from)?;
@@ -1031,6 +1026,29 @@ mod tests {
     use super::*;
     use crate::core::sampling::sample_uniform;
     use crate::core::shapes;
+
+    #[test]
+    fn a_run_counts_the_points_smoothing_put_back_on_the_surface() {
+        // A 50 × 50 grid plane of spacing 0.1 with one point 0.77 above it: within R its few
+        // neighbours weigh too little for a sheet, so the passes leave it where it is.
+        let mut pos: Vec<glam::Vec3> = (0..2_500)
+            .map(|k| glam::Vec3::new((k % 50) as f32 * 0.1, (k / 50) as f32 * 0.1, 0.0))
+            .collect();
+        let at = 25 * 50 + 25;
+        pos[at].z = 0.77;
+        let mut c = PointCloud::from_positions(pos);
+        c.normals = Some(vec![glam::Vec3::Z; 2_500]);
+        let smooth: Stage = serde_json::from_str(r#"{"stage":"smooth"}"#).unwrap();
+        let r = run(c, &[smooth], &Progress::hidden()).unwrap();
+        assert!(r.ran.reprojected >= 1, "{:?}", r.ran);
+        assert!(
+            r.cloud.positions[at].z.abs() < 0.05,
+            "{}",
+            r.cloud.positions[at]
+        );
+        let json = serde_json::to_value(&r.ran).unwrap();
+        assert_eq!(json["reprojected"], r.ran.reprojected);
+    }
 
     #[test]
     fn a_run_records_the_prerequisites_it_inserted_and_reuses_its_index_until_points_move() {

@@ -220,6 +220,8 @@ proptest! {
         match ply::PlyChunks::open(&path).unwrap() {
             Some(mut r) => {
                 prop_assert_eq!(r.count(), c.len());
+                // The header says what the points will: `upsample` picks its path by it.
+                prop_assert_eq!(r.has_normals(), whole.normals.is_some());
                 let mut got = PointCloud::default();
                 let mut first = true;
                 while let Some(chunk) = r.next_chunk(max).unwrap() {
@@ -241,6 +243,7 @@ proptest! {
         let bytes = bin::to_bytes(&c, layout).unwrap();
         std::fs::write(&path, &bytes).unwrap();
         let mut r = bin::BinChunks::open(&path, layout).unwrap();
+        prop_assert_eq!(r.has_normals(), c.normals.is_some());
         let mut got = Vec::new();
         while let Some(chunk) = r.next_chunk(max).unwrap() {
             got.extend(chunk.positions);

@@ -3,14 +3,12 @@
 
 use std::path::PathBuf;
 
-use glam::{DVec3, Vec3};
-use rand::Rng;
+use glam::DVec3;
 use serde_json::json;
 
 use super::{CliError, InputArgs};
 use crate::core::progress::Progress;
-use crate::core::seed::run_rng;
-use crate::core::spatial::{delta, KdTree};
+use crate::core::spatial::DeltaSample;
 use crate::io::stream::{HeaderFacts, Source};
 
 /// Points kept for δ: a seeded uniform subsample beyond this many points.
@@ -36,7 +34,7 @@ struct Facts {
     lo: DVec3,
     hi: DVec3,
     georef: Option<DVec3>,
-    sample: Vec<Vec3>,
+    sample: DeltaSample,
 }
 
 fn gather(src: &mut Source, progress: &Progress) -> Result<Facts, CliError> {
@@ -48,9 +46,8 @@ fn gather(src: &mut Source, progress: &Progress) -> Result<Facts, CliError> {
         lo: DVec3::INFINITY,
         hi: DVec3::NEG_INFINITY,
         georef: None,
-        sample: Vec::new(),
+        sample: DeltaSample::new(DELTA_SAMPLE),
     };
-    let mut rng = run_rng(0);
     while let Some(chunk) = src.next_chunk()? {
         if f.points == 0 {
             f.normals = chunk.normals.is_some();
@@ -65,16 +62,7 @@ fn gather(src: &mut Source, progress: &Progress) -> Result<Facts, CliError> {
             let w = chunk.world(i);
             f.lo = f.lo.min(w);
             f.hi = f.hi.max(w);
-            // Reservoir sampling (Algorithm R): every point is kept with equal chance.
-            let seen = f.points + i as u64;
-            if f.sample.len() < DELTA_SAMPLE {
-                f.sample.push(*p);
-            } else {
-                let j = rng.random_range(0..=seen);
-                if (j as usize) < DELTA_SAMPLE {
-                    f.sample[j as usize] = *p;
-                }
-            }
+            f.sample.push(*p);
         }
         f.points += chunk.len() as u64;
         progress.report("reading", f.points as f32 / announced);
@@ -88,11 +76,8 @@ pub fn run(a: Args, progress: &Progress) -> Result<(), CliError> {
     let mut src = Source::open(&a.input, &a.read.read_options())?;
     let header = src.header();
     let f = gather(&mut src, progress)?;
-    let tree = KdTree::new(&f.sample);
-    // NN spacing on a surface grows as 1/√(fraction kept).
-    let scale = (f.points as f64 / f.sample.len().max(1) as f64).sqrt();
-    let d = (delta(&f.sample, &tree) as f64 / scale) as f32;
-    let sampled = (f.sample.len() as u64) < f.points;
+    let d = f.sample.delta();
+    let sampled = f.sample.is_partial();
     let (lo, hi): (serde_json::Value, serde_json::Value) = match f.georef {
         Some(_) => (json!(f.lo.to_array()), json!(f.hi.to_array())),
         // Clouds in f32 print their bounds as f32.

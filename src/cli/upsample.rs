@@ -102,5 +102,9 @@ fn tiles(src: &mut Source, tile: u64) -> Result<bool, CliError> {
     {
         return Ok(false);
     }
-    Ok(src.next_chunk()?.is_some_and(|c| c.normals.is_some()))
+    Ok(match src.has_normals() {
+        Some(has) => has,
+        // The header does not say: the first chunk does.
+        None => src.next_chunk()?.is_some_and(|c| c.normals.is_some()),
+    })
 }

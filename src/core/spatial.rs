@@ -4,7 +4,11 @@ use std::num::NonZero;
 
 use glam::Vec3;
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
+use rand::Rng;
+use rand_pcg::Pcg64Mcg;
 use rayon::prelude::*;
+
+use crate::core::seed::run_rng;
 
 /// A static k-d tree over a cloud's positions; items are point indices.
 pub struct KdTree {
@@ -78,6 +82,68 @@ pub fn delta(positions: &[Vec3], tree: &KdTree) -> f32 {
     let mid = d.len() / 2;
     let (_, m, _) = d.select_nth_unstable_by(mid, |a, b| a.total_cmp(b));
     *m
+}
+
+/// A seeded uniform sample of a stream of points (Algorithm R: every point is kept with equal
+/// chance), for δ of a cloud read in chunks and never held whole.
+pub struct DeltaSample {
+    points: Vec<Vec3>,
+    seen: u64,
+    cap: usize,
+    rng: Pcg64Mcg,
+}
+
+impl DeltaSample {
+    /// An empty sample that keeps at most `cap` points; the same stream gives the same sample.
+    pub fn new(cap: usize) -> Self {
+        DeltaSample {
+            points: Vec::with_capacity(cap.min(1 << 20)),
+            seen: 0,
+            cap: cap.max(1),
+            rng: run_rng(0),
+        }
+    }
+
+    /// Offers the next point of the stream.
+    pub fn push(&mut self, p: Vec3) {
+        if self.points.len() < self.cap {
+            self.points.push(p);
+        } else {
+            let j = self.rng.random_range(0..=self.seen);
+            if (j as usize) < self.cap {
+                self.points[j as usize] = p;
+            }
+        }
+        self.seen += 1;
+    }
+
+    /// Points kept.
+    pub fn len(&self) -> usize {
+        self.points.len()
+    }
+
+    /// Whether no point was offered.
+    pub fn is_empty(&self) -> bool {
+        self.points.is_empty()
+    }
+
+    /// Points offered so far.
+    pub fn seen(&self) -> u64 {
+        self.seen
+    }
+
+    /// Whether some offered points were left out of the sample.
+    pub fn is_partial(&self) -> bool {
+        (self.points.len() as u64) < self.seen
+    }
+
+    /// δ of the whole stream (input units): the sample's δ, scaled down because the spacing of
+    /// points on a surface grows as 1/√(share kept).
+    pub fn delta(&self) -> f32 {
+        let kept = self.points.len().max(1) as f64;
+        let scale = (self.seen.max(1) as f64 / kept).sqrt();
+        (delta(&self.points, &KdTree::new(&self.points)) as f64 / scale) as f32
+    }
 }
 
 /// Neighbours searched for the tangential nearest neighbour: at 1.5δ of noise along the
@@ -201,6 +267,31 @@ pub fn spatial_order(positions: &[Vec3]) -> Vec<u32> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_sample_of_a_stream_estimates_the_whole_cloud_s_delta() {
+        // 40,000 uniform random points on a unit square: the sample keeps 4,000.
+        let mut rng = run_rng(7);
+        let pts: Vec<Vec3> = (0..40_000)
+            .map(|_| Vec3::new(rng.random(), rng.random(), 0.0))
+            .collect();
+        let whole = delta(&pts, &KdTree::new(&pts));
+        let mut s = DeltaSample::new(4_000);
+        pts.iter().for_each(|&p| s.push(p));
+        assert_eq!(s.seen(), 40_000);
+        assert!(s.is_partial());
+        let est = s.delta();
+        assert!((est / whole - 1.0).abs() < 0.05, "{est} against {whole}");
+        // Seeded: the same stream gives the same estimate.
+        let mut again = DeltaSample::new(4_000);
+        pts.iter().for_each(|&p| again.push(p));
+        assert_eq!(again.delta(), est);
+        // A stream shorter than the sample is kept whole, and its δ is exact.
+        let mut all = DeltaSample::new(100_000);
+        pts.iter().for_each(|&p| all.push(p));
+        assert!(!all.is_partial());
+        assert_eq!(all.delta(), whole);
+    }
 
     #[test]
     fn clusters_join_points_through_chains_of_near_neighbours_only() {

@@ -119,6 +119,11 @@ impl BinChunks {
         self.total
     }
 
+    /// Whether the records carry normals (layout xyzn).
+    pub fn has_normals(&self) -> bool {
+        self.layout == BinLayout::Xyzn
+    }
+
     /// The next at most `max` records; `Ok(None)` after the last.
     pub fn next_chunk(&mut self, max: usize) -> Result<Option<PointCloud>, String> {
         use std::io::Read;

@@ -544,6 +544,19 @@ impl PlyChunks {
         self.def.count
     }
 
+    /// Whether the vertices carry all three normal components.
+    pub fn has_normals(&self) -> bool {
+        let mut seen = [false; 3];
+        for p in self.def.properties.values() {
+            if let (PropertyType::Scalar(_), Some(Slot::Normal(i))) =
+                (&p.data_type, slot_of(&p.name))
+            {
+                seen[i] = true;
+            }
+        }
+        seen == [true; 3]
+    }
+
     /// The next at most `max` vertices; `Ok(None)` after the last.
     pub fn next_chunk(&mut self, max: usize) -> Result<Option<PointCloud>, String> {
         use std::io::Read;

@@ -125,6 +125,17 @@ impl Source {
         }
     }
 
+    /// Whether every point carries a normal, as far as the header says; `None` for a source
+    /// that does not say without reading points (LAS, E57, a cloud read whole).
+    pub fn has_normals(&self) -> Option<bool> {
+        match &self.inner {
+            Inner::Ply(p) => Some(p.has_normals()),
+            Inner::Bin(b) => Some(b.has_normals()),
+            Inner::Whole(c) => c.as_ref().map(|c| c.normals.is_some()),
+            Inner::Las(_) | Inner::E57(_) => None,
+        }
+    }
+
     /// The whole cloud of a source that is read whole, not yet taken by
     /// [`Source::next_chunk`]; `None` for one that streams.
     pub fn into_whole(self) -> Option<PointCloud> {

@@ -12,14 +12,12 @@ use std::io::{BufReader, BufWriter, Read, Write};
 use std::path::{Path, PathBuf};
 
 use glam::Vec3;
-use rand::Rng;
 
 use super::PipelineError;
 use crate::core::cloud::PointCloud;
 use crate::core::normals;
 use crate::core::progress::Progress;
-use crate::core::seed::run_rng;
-use crate::core::spatial::{delta, KdTree};
+use crate::core::spatial::{DeltaSample, KdTree};
 use crate::core::tiles::{CountGrid, Tiles};
 use crate::features::infer::Model;
 use crate::features::upsample::{self, Batches, Params};
@@ -190,8 +188,7 @@ pub fn upsample<E: From<PipelineError> + From<IoError>>(
     let mut src = open()?;
     let total = src.announced().unwrap_or(0).max(1) as f32;
     let (mut lo, mut hi) = (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY));
-    let mut sample: Vec<Vec3> = Vec::new();
-    let mut rng = run_rng(0);
+    let mut sample = DeltaSample::new(SAMPLE);
     let mut n = 0u64;
     let mut template = None;
     while let Some(chunk) = src.next_chunk()? {
@@ -206,14 +203,7 @@ pub fn upsample<E: From<PipelineError> + From<IoError>>(
         for p in &chunk.positions {
             lo = lo.min(*p);
             hi = hi.max(*p);
-            if sample.len() < SAMPLE {
-                sample.push(*p);
-            } else {
-                let j = rng.random_range(0..=n);
-                if (j as usize) < SAMPLE {
-                    sample[j as usize] = *p;
-                }
-            }
+            sample.push(*p);
             n += 1;
         }
         emit(&chunk)?;
@@ -229,7 +219,7 @@ pub fn upsample<E: From<PipelineError> + From<IoError>>(
         }
         .into());
     }
-    let d_est = delta(&sample, &KdTree::new(&sample)) / (n as f32 / sample.len() as f32).sqrt();
+    let d_est = sample.delta();
     drop(sample);
     release_freed();
     // Read 2: the counts that place the tiles.

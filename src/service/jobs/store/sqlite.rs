@@ -401,6 +401,7 @@ mod tests {
             stages: vec![Stage::Normals { k: 30 }],
             models: vec![],
             unmoved: 0,
+            reprojected: 0,
         };
         assert!(s
             .finish(
