@@ -962,7 +962,8 @@ pub fn upsample_streamed<E: From<PipelineError>>(
 /// Runs `stage` (one that [`streams`]) on the cloud in a file, reading it tile by tile so
 /// that memory stays flat however large it is ([`tiled::upsample`]): `open` reads the file
 /// afresh (it must hold normals), `max_tile` bounds a tile's points, `scratch` holds the tile
-/// files. `emit` gets what [`upsample_streamed`] would hand it.
+/// files. `emit` gets what [`upsample_streamed`] would hand it; returns the tiles' facts and
+/// what ran.
 pub fn upsample_tiled<E: From<PipelineError> + From<crate::io::IoError>>(
     open: impl Fn() -> Result<crate::io::stream::Source, crate::io::IoError>,
     stage: &Stage,
@@ -970,11 +971,20 @@ pub fn upsample_tiled<E: From<PipelineError> + From<crate::io::IoError>>(
     scratch: &std::path::Path,
     progress: &Progress,
     emit: impl FnMut(&PointCloud) -> Result<(), E>,
-) -> Result<tiled::Tiled, E> {
+) -> Result<(tiled::Tiled, RanWith), E> {
     let (p, model) = streamed(stage, "runs in tiles")?;
     let m = infer::cached(model).map_err(PipelineError::from)?;
     upsample::map_size(&m).map_err(PipelineError::from)?;
-    tiled::upsample(open, &p, &m, max_tile, scratch, progress, emit)
+    let t = tiled::upsample(open, &p, &m, max_tile, scratch, progress, emit)?;
+    let ran = RanWith {
+        stages: vec![stage.resolved()],
+        models: vec![ModelUse {
+            name: m.entry.name.clone(),
+            sha256: m.entry.sha256.clone(),
+        }],
+        ..RanWith::default()
+    };
+    Ok((t, ran))
 }
 
 impl Run {

@@ -711,6 +711,75 @@ async fn new_stages_run_through_the_same_api() {
     assert!(sharp.iter().all(|v| (0.0..=1.0).contains(v)));
 }
 
+#[tokio::test]
+async fn an_upsample_job_larger_than_a_tile_runs_in_tiles_with_the_cli_s_result() {
+    let (_d, dir) = tmp();
+    let c = sample_uniform(&shapes::icosphere(1.0, 4), 1_500, 7);
+    assert!(c.normals.is_some());
+    let bytes = ply::to_bytes(&c, false);
+    let input = dir.join("in.ply");
+    std::fs::write(&input, &bytes).unwrap();
+    let want = dir.join("want.ply");
+    let path = |p: &Path| p.to_str().unwrap().to_string();
+    cli(&[
+        "upsample",
+        &path(&input),
+        "-o",
+        &path(&want),
+        "--tile",
+        "0",
+        "-q",
+    ]);
+    let data = dir.join("data");
+    let s = Server::start(&data, &["--workers", "1", "--upsample-tile", "300"], &[]);
+    let id = submit_ok(&s, "pipeline=upsample", bytes).await;
+    let j = wait_state(&s, &id, &["succeeded", "failed"], 300).await;
+    assert_eq!(j["state"], "succeeded", "{j}");
+    assert_eq!(j["result"]["points"], 17 * 1_500, "{j}");
+    let ran = &j["result"]["ran_with"];
+    assert_eq!(ran["stages"][0]["stage"], "upsample", "{j}");
+    assert_eq!(ran["models"][0]["name"], "upsample-unet", "{j}");
+    let got = result_bytes(&s, &id, "ply").await;
+    assert!(
+        got == std::fs::read(&want).unwrap(),
+        "the tiled job's result differs from `crease upsample --tile 0`"
+    );
+    let m = client()
+        .get(format!("{}/metrics", s.url))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    let tiles: u64 = m
+        .lines()
+        .find_map(|l| l.strip_prefix("crease_upsample_tiles_total "))
+        .and_then(|v| v.trim().parse().ok())
+        .unwrap_or(0);
+    assert!(
+        tiles >= 5,
+        "1,500 points in tiles of 300 ran as {tiles} tiles:\n{m}"
+    );
+    // Neither the staged input nor a tile file is left behind.
+    let mut left = Vec::new();
+    let mut todo = vec![data.clone()];
+    while let Some(d) = todo.pop() {
+        for e in std::fs::read_dir(&d).unwrap().flatten() {
+            let name = e.file_name().to_string_lossy().into_owned();
+            if e.path().is_dir() {
+                if name.contains(".tiles") {
+                    left.push(name.clone());
+                }
+                todo.push(e.path());
+            } else if name.starts_with("input-") {
+                left.push(name);
+            }
+        }
+    }
+    assert!(left.is_empty(), "left behind: {left:?}");
+}
+
 /// Runs `crease ARGS` and panics with its stderr when it fails.
 fn cli(args: &[&str]) {
     let o = Command::new(env!("CARGO_BIN_EXE_crease"))

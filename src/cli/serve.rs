@@ -47,6 +47,10 @@ pub struct ServeArgs {
     /// Wall-time limit per job, seconds.
     #[arg(long, default_value_t = 3600, env = "CREASE_JOB_TIMEOUT")]
     pub job_timeout: u64,
+    /// Points per tile of a one-stage upsample job: an input with normals and more points is
+    /// read and upsampled tile by tile, in flat memory (same result); 0 reads it whole.
+    #[arg(long, default_value_t = crate::pipeline::tiled::TILE_POINTS, env = "CREASE_UPSAMPLE_TILE")]
+    pub upsample_tile: u64,
     /// How long ended jobs and results are kept, seconds.
     #[arg(long, default_value_t = 86_400, env = "CREASE_RESULT_TTL")]
     pub result_ttl: u64,
@@ -117,6 +121,7 @@ fn serve_config(a: ServeArgs) -> Result<Config, CliError> {
         max_upload_bytes: a.max_upload_bytes,
         max_points: a.max_points,
         job_timeout: secs(a.job_timeout.max(1)),
+        upsample_tile: a.upsample_tile,
         result_ttl: secs(a.result_ttl),
         request_timeout: secs(a.request_timeout.max(1)),
         drain_max_bytes: a.drain_max_bytes,

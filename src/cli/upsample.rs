@@ -66,7 +66,7 @@ pub fn run(a: Args, progress: &Progress) -> Result<(), CliError> {
     let mut src = open()?;
     if a.tile > 0 && tiles(&mut src, a.tile)? {
         let scratch = Scratch::beside(&a.io.output)?;
-        let r =
+        let (r, _) =
             pipeline::upsample_tiled(open, &stage, a.tile, scratch.path(), progress, |chunk| {
                 sink.write(chunk).map_err(CliError::from)
             })?;

@@ -332,8 +332,13 @@ impl PointCloud {
         }
         if let Some(nrm) = &mut self.normals {
             for v in nrm.iter_mut() {
-                // A zero or broken normal carries no orientation; keep it as zero.
-                *v = v.try_normalize().unwrap_or(Vec3::ZERO);
+                // A unit normal is kept bit for bit, so that validating a cloud twice (a job's
+                // stored input, read again) changes nothing; a zero or broken one carries no
+                // orientation and becomes zero.
+                let unit = (v.length_squared() - 1.0).abs() <= 4.0 * f32::EPSILON;
+                if !unit {
+                    *v = v.try_normalize().unwrap_or(Vec3::ZERO);
+                }
             }
         }
         Ok(bad)
@@ -379,6 +384,36 @@ mod tests {
         assert_eq!(c.attribute_f32("s"), Some(&[0.1, 0.3][..]));
         assert_eq!(c.normals.as_ref().unwrap()[1], Vec3::X);
         assert_eq!(c.normals.as_ref().unwrap()[0], Vec3::Z);
+    }
+
+    #[test]
+    fn validation_normalises_normals_once_and_keeps_unit_ones_bit_for_bit() {
+        // Unit normals from a normalisation, whose length may be a few ulps off 1.
+        let mut unit: Vec<Vec3> = (0..1_000)
+            .map(|k| {
+                let t = k as f32 * 0.37;
+                Vec3::new(t.sin(), t.cos() * 0.3, (t * 1.7).cos() + 0.1).normalize()
+            })
+            .collect();
+        unit.extend([
+            Vec3::new(3.0, 4.0, 0.0),
+            Vec3::ZERO,
+            Vec3::new(f32::NAN, 0.0, 1.0),
+        ]);
+        let n = unit.len();
+        let mut c = PointCloud::from_positions(vec![Vec3::ZERO; n]);
+        c.normals = Some(unit.clone());
+        c.validate(NonFinitePolicy::Error).unwrap();
+        let once = c.normals.clone().unwrap();
+        assert_eq!(once[..n - 3], unit[..n - 3], "unit normals changed");
+        assert_eq!(once[n - 3], Vec3::new(0.6, 0.8, 0.0));
+        assert_eq!((once[n - 2], once[n - 1]), (Vec3::ZERO, Vec3::ZERO));
+        c.validate(NonFinitePolicy::Error).unwrap();
+        assert_eq!(
+            c.normals.unwrap(),
+            once,
+            "a second validation changed the normals"
+        );
     }
 
     #[test]

@@ -502,7 +502,7 @@ mod tests {
             let up: Stage = serde_json::from_str(spec).unwrap();
             let whole_in = crate::io::read_cloud(&path, &read).unwrap();
             let mut chunks = Vec::new();
-            upsample_streamed(whole_in.clone(), &up, &p, |ch| {
+            let whole_ran = upsample_streamed(whole_in.clone(), &up, &p, |ch| {
                 chunks.push(ch.clone());
                 Ok::<(), PipelineError>(())
             })
@@ -511,11 +511,13 @@ mod tests {
             let scratch = dir.path().join("tiles");
             std::fs::create_dir_all(&scratch).unwrap();
             let mut chunks = Vec::new();
-            let r = upsample_tiled(open, &up, 600, &scratch, &p, |ch| {
+            let (r, ran) = upsample_tiled(open, &up, 600, &scratch, &p, |ch| {
                 chunks.push(ch.clone());
                 Ok::<(), Failed>(())
             })
             .unwrap();
+            // A job records the same run either way.
+            assert_eq!(ran, whole_ran);
             assert!(r.tiles >= 6, "{r:?}");
             assert_eq!((r.tries, r.short), (1, 0), "{r:?}");
             assert!(r.tiled_points > r.points, "tiles have halos: {r:?}");
@@ -544,7 +546,7 @@ mod tests {
         };
         let up: Stage = serde_json::from_str(r#"{"stage":"upsample","factor":2}"#).unwrap();
         let mut points = 0;
-        let r = upsample_tiled(
+        let (r, _) = upsample_tiled(
             || Source::open_chunked(&path, &read),
             &up,
             500,

@@ -26,9 +26,11 @@ pub const HTTP_DURATION: &str = "crease_http_request_duration_seconds";
 pub const QUEUE_CAPACITY: &str = "crease_queue_capacity";
 /// Worker threads configured (--workers).
 pub const WORKERS: &str = "crease_workers";
+/// Tiles of upsample jobs read and upsampled tile by tile (`--upsample-tile`).
+pub const TILES_PROCESSED: &str = "crease_upsample_tiles_total";
 
 /// Every metric name `/metrics` exposes (histograms add `_bucket`, `_sum` and `_count`).
-pub const ALL: [&str; 11] = [
+pub const ALL: [&str; 12] = [
     JOBS_SUBMITTED,
     JOBS_FINISHED,
     JOB_DURATION,
@@ -40,6 +42,7 @@ pub const ALL: [&str; 11] = [
     HTTP_DURATION,
     QUEUE_CAPACITY,
     WORKERS,
+    TILES_PROCESSED,
 ];
 
 /// The service's metric handles and their registry.
@@ -69,6 +72,8 @@ pub struct Metrics {
     pub queue_capacity: IntGauge,
     /// See [`WORKERS`].
     pub workers: IntGauge,
+    /// See [`TILES_PROCESSED`].
+    pub tiles_processed: IntCounter,
 }
 
 impl Metrics {
@@ -107,6 +112,10 @@ impl Metrics {
             )?,
             queue_capacity: IntGauge::new(QUEUE_CAPACITY, "Queue capacity")?,
             workers: IntGauge::new(WORKERS, "Workers configured")?,
+            tiles_processed: IntCounter::new(
+                TILES_PROCESSED,
+                "Tiles of upsample jobs upsampled one at a time",
+            )?,
             registry,
         };
         m.registry.register(Box::new(m.jobs_submitted.clone()))?;
@@ -120,6 +129,7 @@ impl Metrics {
         m.registry.register(Box::new(m.http_duration.clone()))?;
         m.registry.register(Box::new(m.queue_capacity.clone()))?;
         m.registry.register(Box::new(m.workers.clone()))?;
+        m.registry.register(Box::new(m.tiles_processed.clone()))?;
         m.queue_capacity.set(queue_capacity as i64);
         m.workers.set(workers as i64);
         Ok(m)

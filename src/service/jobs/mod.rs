@@ -46,6 +46,9 @@ pub struct Config {
     pub max_points: usize,
     /// Wall-time limit of one job.
     pub job_timeout: Duration,
+    /// Points per tile of a one-stage upsample job (its input is read and upsampled tile by
+    /// tile, in flat memory, when it holds more and carries normals); 0 reads it whole.
+    pub upsample_tile: u64,
     /// How long ended jobs and their results are kept.
     pub result_ttl: Duration,
     /// Limit on non-streaming requests.

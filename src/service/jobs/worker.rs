@@ -56,6 +56,14 @@ enum Outcome {
 enum StreamFail {
     Stage(PipelineError),
     Write(IoError),
+    /// The staged input (or a tile's scratch file) could not be read.
+    Read(IoError),
+}
+
+impl From<IoError> for StreamFail {
+    fn from(e: IoError) -> Self {
+        StreamFail::Read(e)
+    }
 }
 
 impl From<PipelineError> for StreamFail {
@@ -107,12 +115,31 @@ async fn execute(app: &Arc<App>, job: JobRecord) {
     if lifecycle::cancel_requested(app, &job.id).await {
         progress.cancel();
     }
-    let outcome = match app.blobs.get(&BlobKey::new(BlobKind::Input, uuid)).await {
+    let input = match tiled_stage(app, &job) {
+        Some(_) => stage_input(app, uuid).await.map(Input::File),
+        None => app
+            .blobs
+            .get(&BlobKey::new(BlobKind::Input, uuid))
+            .await
+            .map(Input::Bytes)
+            .map_err(|e| e.to_string()),
+    };
+    let outcome = match input {
         Err(e) => Outcome::Failed(failure("input-missing", e.to_string())),
-        Ok(bytes) => {
+        Ok(input) => {
             let (app2, stages, p2) = (app.clone(), job.spec.pipeline.clone(), progress.clone());
             let task = tokio::task::spawn_blocking(move || {
-                run_stages(&app2, uuid, &bytes, &stages, &p2, &current)
+                let out = match &input {
+                    Input::Bytes(bytes) => match crate::io::ply::parse(bytes) {
+                        Ok(p) => run_stages(&app2, uuid, p.cloud, &stages, &p2, &current),
+                        Err(e) => Outcome::Failed(failure("input-corrupt", e)),
+                    },
+                    Input::File(path) => run_tiled(&app2, uuid, path, &stages, &p2, &current),
+                };
+                if let Input::File(path) = &input {
+                    let _ = std::fs::remove_file(path);
+                }
+                out
             });
             match tokio::time::timeout(app.config.job_timeout, task).await {
                 Ok(Ok(o)) => o,
@@ -181,18 +208,151 @@ async fn execute(app: &Arc<App>, job: JobRecord) {
     );
 }
 
-fn run_stages(
+/// A job's input: the stored bytes, or (for a tiled upsample) a staging copy of the file.
+enum Input {
+    Bytes(Vec<u8>),
+    File(std::path::PathBuf),
+}
+
+/// The job's one stage when it is an upsample that runs in tiles: it streams, tiles are on
+/// (`--upsample-tile`) and the input holds more points than a tile.
+fn tiled_stage<'a>(app: &App, job: &'a JobRecord) -> Option<&'a pipeline::Stage> {
+    let tile = app.config.upsample_tile;
+    match job.spec.pipeline.as_slice() {
+        [stage] if pipeline::streams(stage) && tile > 0 && job.input_points > tile => Some(stage),
+        _ => None,
+    }
+}
+
+/// Copies the job's input blob to a staging file chunk by chunk, so that it is never held
+/// in memory; returns the file.
+async fn stage_input(app: &App, uuid: uuid::Uuid) -> Result<std::path::PathBuf, String> {
+    use futures::StreamExt;
+    use tokio::io::AsyncWriteExt;
+    let path = app.blobs.staging().join(format!("input-{uuid}.ply"));
+    let mut body = app
+        .blobs
+        .stream(&BlobKey::new(BlobKind::Input, uuid))
+        .await
+        .map_err(|e| e.to_string())?;
+    let copy = async {
+        let mut f = tokio::fs::File::create(&path).await?;
+        while let Some(bytes) = body.next().await {
+            f.write_all(&bytes?).await?;
+        }
+        f.flush().await
+    };
+    match copy.await {
+        Ok(()) => Ok(path),
+        Err(e) => {
+            let _ = tokio::fs::remove_file(&path).await;
+            Err(e.to_string())
+        }
+    }
+}
+
+/// Runs a one-stage upsample on the staged input file `path`, tile by tile when the file
+/// streams and carries normals (flat memory, same result), else on the cloud read whole.
+fn run_tiled(
     app: &App,
     uuid: uuid::Uuid,
-    bytes: &[u8],
+    path: &std::path::Path,
     stages: &[pipeline::Stage],
     progress: &Progress,
     current: &std::sync::Mutex<String>,
 ) -> Outcome {
-    let cloud = match crate::io::ply::parse(bytes) {
-        Ok(p) => p.cloud,
-        Err(e) => return Outcome::Failed(failure("input-corrupt", e)),
+    let corrupt = |e: IoError| Outcome::Failed(failure("input-corrupt", e.to_string()));
+    let opts = crate::io::ReadOptions::default();
+    let open = || crate::io::stream::Source::open_chunked(path, &opts);
+    let src = match open() {
+        Ok(s) => s,
+        Err(e) => return corrupt(e),
     };
+    let [stage] = stages else {
+        return Outcome::Failed(failure("bad-pipeline", "a tiled job runs one stage"));
+    };
+    if !src.streams() || src.has_normals() != Some(true) {
+        // Normals are oriented over the whole surface, so a cloud without them is read whole.
+        let cloud = match src.into_whole() {
+            Some(c) => c,
+            None => match crate::io::read_cloud(path, &opts) {
+                Ok(c) => c,
+                Err(e) => return corrupt(e),
+            },
+        };
+        return run_stages(app, uuid, cloud, stages, progress, current);
+    }
+    drop(src);
+    if let Ok(mut c) = current.lock() {
+        *c = stage.name().to_string();
+    }
+    let t = Instant::now();
+    let scratch =
+        match pipeline::tiled::Scratch::beside(&app.blobs.staging().join(uuid.to_string())) {
+            Ok(s) => s,
+            Err(e) => return Outcome::Failed(failure("result-unwritable", e.to_string())),
+        };
+    let tile = app.config.upsample_tile;
+    let out = stream_result(app, uuid, |emit| {
+        let (t, ran) = pipeline::upsample_tiled(open, stage, tile, scratch.path(), progress, emit)?;
+        app.metrics.tiles_processed.inc_by(t.tiles as u64);
+        if t.short > 0 {
+            tracing::info!(
+                points = t.short,
+                "isolated points had neighbours beyond their tile's halo"
+            );
+        }
+        Ok(ran)
+    });
+    if let Outcome::Streamed { .. } = out {
+        lifecycle::stage_done(app, stage.name(), t.elapsed().as_secs_f64());
+    }
+    out
+}
+
+/// Writes a streamed last stage's output to a staging file as `produce` hands it chunks;
+/// the outcome carries the file.
+fn stream_result(
+    app: &App,
+    uuid: uuid::Uuid,
+    produce: impl FnOnce(
+        &mut dyn FnMut(&crate::core::cloud::PointCloud) -> Result<(), StreamFail>,
+    ) -> Result<pipeline::RanWith, StreamFail>,
+) -> Outcome {
+    let file = app.blobs.staging().join(format!("result-{uuid}.ply"));
+    let unwritable = |e: IoError| Outcome::Failed(failure("result-unwritable", e.to_string()));
+    let mut sink = match Sink::create(&file, &WriteOptions::default()) {
+        Ok(s) => s,
+        Err(e) => return unwritable(e),
+    };
+    let mut points = 0;
+    let streamed = produce(&mut |chunk| {
+        points += chunk.len();
+        sink.write(chunk).map_err(StreamFail::Write)
+    });
+    let ran = match streamed {
+        Ok(ran) => ran,
+        Err(StreamFail::Stage(PipelineError::Cancelled)) => return Outcome::Cancelled,
+        Err(StreamFail::Stage(e)) => return Outcome::Failed(failure(e.code(), e.to_string())),
+        Err(StreamFail::Write(e)) => return unwritable(e),
+        Err(StreamFail::Read(e)) => {
+            return Outcome::Failed(failure("input-corrupt", e.to_string()))
+        }
+    };
+    if let Err(e) = sink.finish() {
+        return unwritable(e);
+    }
+    Outcome::Streamed { ran, points, file }
+}
+
+fn run_stages(
+    app: &App,
+    uuid: uuid::Uuid,
+    cloud: crate::core::cloud::PointCloud,
+    stages: &[pipeline::Stage],
+    progress: &Progress,
+    current: &std::sync::Mutex<String>,
+) -> Outcome {
     if let Err(e) = pipeline::Stage::validate_all(stages) {
         return Outcome::Failed(failure(e.code(), e.to_string()));
     }
@@ -221,27 +381,11 @@ fn run_stages(
     }
     if let Some(stage) = last {
         let t = begin(stage);
-        let file = app.blobs.staging().join(format!("result-{uuid}.ply"));
-        let unwritable = |e: IoError| Outcome::Failed(failure("result-unwritable", e.to_string()));
-        let mut sink = match Sink::create(&file, &WriteOptions::default()) {
-            Ok(s) => s,
-            Err(e) => return unwritable(e),
-        };
-        let mut points = 0;
-        let streamed = run.stream(stage, progress, |chunk| {
-            points += chunk.len();
-            sink.write(chunk).map_err(StreamFail::Write)
-        });
-        let ran = match streamed {
-            Ok(ran) => ran,
-            Err(StreamFail::Stage(e)) => return stage_failed(e),
-            Err(StreamFail::Write(e)) => return unwritable(e),
-        };
-        if let Err(e) = sink.finish() {
-            return unwritable(e);
+        let out = stream_result(app, uuid, |emit| run.stream(stage, progress, emit));
+        if let Outcome::Streamed { .. } = out {
+            lifecycle::stage_done(app, stage.name(), t.elapsed().as_secs_f64());
         }
-        lifecycle::stage_done(app, stage.name(), t.elapsed().as_secs_f64());
-        return Outcome::Streamed { ran, points, file };
+        return out;
     }
     if progress.is_cancelled() {
         return Outcome::Cancelled;
