@@ -109,6 +109,18 @@ async fn post(s: &Server, query: &str, body: Vec<u8>) -> reqwest::Response {
         .unwrap()
 }
 
+/// The text of `/metrics`.
+async fn metrics_text(s: &Server) -> String {
+    client()
+        .get(format!("{}/metrics", s.url))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap()
+}
+
 async fn job(s: &Server, id: &str) -> Value {
     client()
         .get(format!("{}/v1/jobs/{id}", s.url))
@@ -236,14 +248,7 @@ async fn submit_follow_events_and_download_result() {
         (Some(1.0), Some(20_000))
     );
 
-    let m = client()
-        .get(format!("{}/metrics", s.url))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let m = metrics_text(&s).await;
     for name in [
         "crease_jobs_submitted_total 1",
         "crease_jobs_finished_total{state=\"succeeded\"} 1",
@@ -744,14 +749,7 @@ async fn an_upsample_job_larger_than_a_tile_runs_in_tiles_with_the_cli_s_result(
         got == std::fs::read(&want).unwrap(),
         "the tiled job's result differs from `crease upsample --tile 0`"
     );
-    let m = client()
-        .get(format!("{}/metrics", s.url))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let m = metrics_text(&s).await;
     let tiles: u64 = m
         .lines()
         .find_map(|l| l.strip_prefix("crease_upsample_tiles_total "))
@@ -1387,14 +1385,7 @@ async fn every_metric_the_dashboard_and_rules_query_is_exposed() {
     let id = submit_ok(&s, "pipeline=normals", cloud(500)).await;
     let j = wait_state(&s, &id, &["succeeded", "failed"], 60).await;
     assert_eq!(j["state"], "succeeded", "{j}");
-    let text = client()
-        .get(format!("{}/metrics", s.url))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let text = metrics_text(&s).await;
     let exposed: std::collections::BTreeSet<String> = text
         .lines()
         .filter_map(|l| l.strip_prefix("# TYPE "))

@@ -64,7 +64,7 @@ pub fn run(a: Args, progress: &Progress) -> Result<(), CliError> {
     let read = a.io.read.read_options();
     let open = || Source::open_chunked(&a.io.input, &read);
     let mut src = open()?;
-    if a.tile > 0 && tiles(&mut src, a.tile)? {
+    if pipeline::tiled::worth_tiling(&mut src, a.tile)? {
         let scratch = Scratch::beside(&a.io.output)?;
         let (r, _) =
             pipeline::upsample_tiled(open, &stage, a.tile, scratch.path(), progress, |chunk| {
@@ -89,22 +89,4 @@ pub fn run(a: Args, progress: &Progress) -> Result<(), CliError> {
     })?;
     sink.finish()?;
     Ok(())
-}
-
-/// True when `src` is worth reading in tiles of `tile` points: it streams, holds more points
-/// than a tile and carries normals (a cloud without them is read whole, so that its normals
-/// are oriented over the whole surface).
-fn tiles(src: &mut Source, tile: u64) -> Result<bool, CliError> {
-    if !src.streams()
-        || src
-            .announced()
-            .is_none_or(|n| n <= tile || n > u32::MAX as u64)
-    {
-        return Ok(false);
-    }
-    Ok(match src.has_normals() {
-        Some(has) => has,
-        // The header does not say: the first chunk does.
-        None => src.next_chunk()?.is_some_and(|c| c.normals.is_some()),
-    })
 }

@@ -164,6 +164,25 @@ fn median_of(path: &Path, n: u64) -> std::io::Result<f32> {
     Ok(0.0)
 }
 
+/// True when `src` is worth reading in tiles of `max_tile` points (0: never): it streams,
+/// holds more points than a tile (and at most `u32::MAX`) and carries normals. A cloud without
+/// them is read whole, so that its normals are oriented over the whole surface. Reads the
+/// first chunk only when the header does not say whether there are normals.
+pub fn worth_tiling(src: &mut Source, max_tile: u64) -> Result<bool, IoError> {
+    if max_tile == 0
+        || !src.streams()
+        || src
+            .announced()
+            .is_none_or(|n| n <= max_tile || n > u32::MAX as u64)
+    {
+        return Ok(false);
+    }
+    Ok(match src.has_normals() {
+        Some(has) => has,
+        None => src.next_chunk()?.is_some_and(|c| c.normals.is_some()),
+    })
+}
+
 /// Streams the source `open` gives (each call a fresh read of the same file, with normals),
 /// upsamples it tile by tile with scratch files under `scratch` (a folder that exists), and
 /// hands `emit` the input first (as read) and then the new points in seed order, with the

@@ -264,15 +264,19 @@ fn run_tiled(
     let corrupt = |e: IoError| Outcome::Failed(failure("input-corrupt", e.to_string()));
     let opts = crate::io::ReadOptions::default();
     let open = || crate::io::stream::Source::open_chunked(path, &opts);
-    let src = match open() {
+    let mut src = match open() {
         Ok(s) => s,
         Err(e) => return corrupt(e),
     };
     let [stage] = stages else {
         return Outcome::Failed(failure("bad-pipeline", "a tiled job runs one stage"));
     };
-    if !src.streams() || src.has_normals() != Some(true) {
-        // Normals are oriented over the whole surface, so a cloud without them is read whole.
+    let tile = app.config.upsample_tile;
+    let tiled = match pipeline::tiled::worth_tiling(&mut src, tile) {
+        Ok(t) => t,
+        Err(e) => return corrupt(e),
+    };
+    if !tiled {
         let cloud = match src.into_whole() {
             Some(c) => c,
             None => match crate::io::read_cloud(path, &opts) {
@@ -292,7 +296,6 @@ fn run_tiled(
             Ok(s) => s,
             Err(e) => return Outcome::Failed(failure("result-unwritable", e.to_string())),
         };
-    let tile = app.config.upsample_tile;
     let out = stream_result(app, uuid, |emit| {
         let (t, ran) = pipeline::upsample_tiled(open, stage, tile, scratch.path(), progress, emit)?;
         app.metrics.tiles_processed.inc_by(t.tiles as u64);
