@@ -401,13 +401,24 @@ async fn three_replicas_survive_a_kill_9_and_a_rolling_restart_and_end_each_job_
     );
     assert!(killed_at.elapsed() > Duration::from_secs(3));
 
-    // Exactly one end per job (one `done` event stored), one result object per job.
-    let done = pg
-        .psql(
+    // Exactly one end per job (one `done` event stored), one result object per job. A job's
+    // state is recorded before its `done` event, so the last event may land just after the
+    // poll above saw the last state.
+    let count_done = || {
+        pg.psql(
             "scale_out",
             "SELECT count(*) || ' ' || count(DISTINCT job_id) FROM job_events WHERE kind = 'done'",
         )
-        .unwrap();
+        .unwrap()
+    };
+    let waited = Instant::now();
+    let mut done = count_done();
+    while done.split(' ').next().and_then(|n| n.parse::<u32>().ok()) < Some(30)
+        && waited.elapsed() < Duration::from_secs(10)
+    {
+        tokio::time::sleep(Duration::from_millis(100)).await;
+        done = count_done();
+    }
     assert_eq!(done, "30 30", "done events, jobs with one");
     let listing = s3.keys("farm").await;
     let results: Vec<&str> = listing
