@@ -448,6 +448,47 @@ mod tests {
     }
 
     #[test]
+    fn regression_a_45_degree_edge_gets_edge_points() {
+        // The plane z = 0 (x < 0) and a face falling from it at 45°, 14,000 area samples with
+        // exact normals. Before modes stopped sharing neighbours (sheets.rs) it got none;
+        // measured: 257 points, at most 0.04δ off the edge, 188 of 200 stations covered.
+        let t = std::f32::consts::FRAC_PI_4;
+        let (down, nb) = (
+            Vec3::new(t.cos(), 0.0, -t.sin()),
+            Vec3::new(t.sin(), 0.0, t.cos()),
+        );
+        let (sharp, _) = edge(0.0);
+        let (pos, nrm): (Vec<Vec3>, Vec<Vec3>) = sharp
+            .iter()
+            .map(|p| {
+                if p.z == 0.0 {
+                    (*p, Vec3::Z)
+                } else {
+                    (down * -p.z + Vec3::new(0.0, p.y, 0.0), nb)
+                }
+            })
+            .unzip();
+        let (pts, d) = edge_points_of(&pos, &nrm);
+        let off = pts.iter().map(|p| p.x.hypot(p.z) / d).fold(0.0, f32::max);
+        let steps = 200;
+        let covered = (0..steps)
+            .filter(|&k| {
+                let y = -0.8 + 1.6 * k as f32 / steps as f32;
+                pts.iter().any(|p| p.distance(Vec3::new(0.0, y, 0.0)) < d)
+            })
+            .count();
+        eprintln!(
+            "{} edge points, {off}δ max off, {covered}/{steps}",
+            pts.len()
+        );
+        assert!(off < 0.5, "{off}δ max off the edge");
+        assert!(
+            covered as f32 > 0.6 * steps as f32,
+            "{covered}/{steps} covered"
+        );
+    }
+
+    #[test]
     fn regression_a_rounded_edge_gets_few_points_off_its_surface() {
         // A fillet of radius 3δ, whose faces' planes meet 1.2δ off its arc. Measured: 48 edge
         // points against 354 on the sharp edge; 255 without the wedge test, 84 with the faces'

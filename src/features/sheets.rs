@@ -23,6 +23,10 @@ const BANDWIDTH: f32 = 0.26;
 /// Modes closer than this (cosine of 25°) are one sheet.
 const SAME_MODE_COS: f32 = 0.906;
 
+/// Modes further apart than this (cosine of 40°) do not share neighbours: each neighbour
+/// counts for the one its normal is nearest.
+const DISTINCT_MODES_COS: f32 = 0.766;
+
 /// A candidate mode needs at least this share of the neighbourhood's spatial weight.
 const MIN_SHARE: f32 = 0.03;
 
@@ -189,7 +193,7 @@ pub fn fit(c: &Cloud, p: Vec3, radius: f32, quadric: bool, s: &mut SheetScratch)
     let mut found = 0;
     let min_weight = (MIN_SHARE * total).max(MIN_MODE_WEIGHT);
     for &(d, a) in &s.density {
-        if s.sheets.len() == MAX_SHEETS || found == MAX_MODES || d < min_weight {
+        if found == MAX_MODES || d < min_weight {
             break;
         }
         let start = s.nrm[a as usize];
@@ -221,10 +225,40 @@ pub fn fit(c: &Cloud, p: Vec3, radius: f32, quadric: bool, s: &mut SheetScratch)
         }
         modes[found] = m;
         found += 1;
+    }
+    let modes = &modes[..found];
+    for (mi, &m) in modes.iter().enumerate() {
         let k = s.sheets.len();
+        if k == MAX_SHEETS {
+            break;
+        }
         let (head, tail) = s.sheet_ws.split_at_mut(k + 1);
         let mw = &mut head[k];
         s.all.kernel(m, mw);
+        // Each neighbour belongs to the mode its normal is nearest: the angular kernel's tail
+        // is small, but at a shallow edge (45°: 0.013) the many points of the face the query
+        // lies on outweigh the other face's own points and tilt its sheet toward the query's.
+        // A neighbour belongs to a mode only if its normal is not nearer another mode more
+        // than 40° away. The angular kernel's tail is small, but at a 45° edge (0.013) the
+        // many points of the face the query lies on outweighed the other face's own points
+        // and tilted its sheet toward the query's, and no crease was found. Modes nearer than
+        // 40° are left to share (at 3δ of noise such a pair is often one face, docs/results.md).
+        let mut cut = false;
+        for (w, n) in mw.iter_mut().zip(&s.nrm) {
+            let own = m.dot(*n);
+            if *w > 0.0
+                && modes
+                    .iter()
+                    .enumerate()
+                    .any(|(o, mo)| o != mi && mo.dot(m) < DISTINCT_MODES_COS && mo.dot(*n) > own)
+            {
+                *w = 0.0;
+                cut = true;
+            }
+        }
+        if cut && mw.iter().sum::<f32>() < min_weight {
+            continue;
+        }
         let mut layers = 1;
         if let (Some(upper), Some(t)) = (
             tail.first_mut(),
@@ -756,6 +790,50 @@ mod tests {
         fit(&c, Vec3::new(-1.5, 0.0, 0.01), 8.0 * d, true, &mut s);
         assert_eq!(s.sheets.len(), 1, "{:?}", s.sheets);
         assert!(s.sheets[0].foot.z.abs() < 0.005);
+    }
+
+    #[test]
+    fn regression_at_a_45_degree_edge_the_other_face_s_sheet_is_not_tilted_toward_the_query_s() {
+        // The plane z = 0 (x < 0) and a face falling away from it at 45° (x > 0), on a
+        // jittered grid with exact normals. Before modes stopped sharing neighbours, the
+        // second sheet of a query on the first face came out tilted 20–35° toward it, so the
+        // two met at under the crease angle and the edge got no edge points.
+        let t = std::f32::consts::FRAC_PI_4;
+        let (down, nb) = (
+            Vec3::new(t.cos(), 0.0, -t.sin()),
+            Vec3::new(t.sin(), 0.0, t.cos()),
+        );
+        let h = |i: i32, j: i32| ((i * 7919 + j * 104_729) % 1000) as f32 / 1000.0 - 0.5;
+        let (mut pos, mut nrm) = (Vec::new(), Vec::new());
+        for i in 0..40 {
+            for j in 0..40 {
+                let (u, v) = (
+                    i as f32 * 0.05 + 0.025 + 0.01 * h(i, j),
+                    j as f32 * 0.05 - 1.0,
+                );
+                pos.push(Vec3::new(-u, v, 0.0));
+                nrm.push(Vec3::Z);
+                pos.push(down * u + Vec3::new(0.0, v, 0.0));
+                nrm.push(nb);
+            }
+        }
+        let tree = KdTree::new(&pos);
+        let (c, d) = cloud(&pos, &nrm, &tree);
+        let mut s = SheetScratch::default();
+        for x in [-0.5, -1.5, -2.5] {
+            let q = Vec3::new(x * d, 0.0, 0.0);
+            fit(&c, q, 8.0 * d, true, &mut s);
+            assert_eq!(s.sheets.len(), 2, "at {x}δ: {:?}", s.sheets);
+            let other = s.sheets.iter().find(|sh| sh.mode.dot(nb) > 0.9).unwrap();
+            assert!(other.normal.dot(nb) > 0.999, "at {x}δ: {other:?}");
+            let own = s
+                .sheets
+                .iter()
+                .find(|sh| sh.mode.dot(Vec3::Z) > 0.9)
+                .unwrap();
+            let e = crease_point(own, other, q, 0.866).unwrap();
+            assert!(e.x.hypot(e.z) < 0.05 * d, "at {x}δ: crease point {e}");
+        }
     }
 
     #[test]
