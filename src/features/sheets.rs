@@ -235,25 +235,28 @@ pub fn fit(c: &Cloud, p: Vec3, radius: f32, quadric: bool, s: &mut SheetScratch)
         let (head, tail) = s.sheet_ws.split_at_mut(k + 1);
         let mw = &mut head[k];
         s.all.kernel(m, mw);
-        // Each neighbour belongs to the mode its normal is nearest: the angular kernel's tail
-        // is small, but at a shallow edge (45°: 0.013) the many points of the face the query
-        // lies on outweigh the other face's own points and tilt its sheet toward the query's.
         // A neighbour belongs to a mode only if its normal is not nearer another mode more
         // than 40° away. The angular kernel's tail is small, but at a 45° edge (0.013) the
         // many points of the face the query lies on outweighed the other face's own points
         // and tilted its sheet toward the query's, and no crease was found. Modes nearer than
         // 40° are left to share (at 3δ of noise such a pair is often one face, docs/results.md).
+        let mut rivals = [Vec3::ZERO; MAX_MODES];
+        let mut r = 0;
+        for (o, &mo) in modes.iter().enumerate() {
+            if o != mi && mo.dot(m) < DISTINCT_MODES_COS {
+                rivals[r] = mo;
+                r += 1;
+            }
+        }
+        let rivals = &rivals[..r];
         let mut cut = false;
-        for (w, n) in mw.iter_mut().zip(&s.nrm) {
-            let own = m.dot(*n);
-            if *w > 0.0
-                && modes
-                    .iter()
-                    .enumerate()
-                    .any(|(o, mo)| o != mi && mo.dot(m) < DISTINCT_MODES_COS && mo.dot(*n) > own)
-            {
-                *w = 0.0;
-                cut = true;
+        if !rivals.is_empty() {
+            for (w, n) in mw.iter_mut().zip(&s.nrm) {
+                let own = m.dot(*n);
+                if *w > 0.0 && rivals.iter().any(|mo| mo.dot(*n) > own) {
+                    *w = 0.0;
+                    cut = true;
+                }
             }
         }
         if cut && mw.iter().sum::<f32>() < min_weight {
