@@ -418,6 +418,19 @@ mod tests {
         (out.edge_positions, d)
     }
 
+    /// Of 200 stations along the middle of the edge (x = z = 0, |y| ≤ 0.8), how many have an
+    /// edge point within 1δ; and 200.
+    fn covered(pts: &[Vec3], d: f32) -> (usize, usize) {
+        let steps = 200;
+        let covered = (0..steps)
+            .filter(|&k| {
+                let y = -0.8 + 1.6 * k as f32 / steps as f32;
+                pts.iter().any(|p| p.distance(Vec3::new(0.0, y, 0.0)) < d)
+            })
+            .count();
+        (covered, steps)
+    }
+
     #[test]
     fn a_sharp_edge_gets_points_on_it_along_its_length() {
         let (pos, nrm) = edge(0.0);
@@ -426,13 +439,7 @@ mod tests {
         let off: Vec<f32> = pts.iter().map(|p| p.x.hypot(p.z) / d).collect();
         let mean = off.iter().sum::<f32>() / off.len().max(1) as f32;
         let max = off.iter().copied().fold(0.0, f32::max);
-        let steps = 200;
-        let covered = (0..steps)
-            .filter(|&k| {
-                let y = -0.8 + 1.6 * k as f32 / steps as f32;
-                pts.iter().any(|p| p.distance(Vec3::new(0.0, y, 0.0)) < d)
-            })
-            .count();
+        let (covered, steps) = covered(&pts, d);
         eprintln!(
             "{} edge points, {mean}δ / {max}δ off, {covered}/{steps}",
             pts.len()
@@ -470,13 +477,7 @@ mod tests {
             .unzip();
         let (pts, d) = edge_points_of(&pos, &nrm);
         let off = pts.iter().map(|p| p.x.hypot(p.z) / d).fold(0.0, f32::max);
-        let steps = 200;
-        let covered = (0..steps)
-            .filter(|&k| {
-                let y = -0.8 + 1.6 * k as f32 / steps as f32;
-                pts.iter().any(|p| p.distance(Vec3::new(0.0, y, 0.0)) < d)
-            })
-            .count();
+        let (covered, steps) = covered(&pts, d);
         eprintln!(
             "{} edge points, {off}δ max off, {covered}/{steps}",
             pts.len()

@@ -116,7 +116,9 @@ async fn execute(app: &Arc<App>, job: JobRecord) {
         progress.cancel();
     }
     let input = match tiled_stage(app, &job) {
-        Some(_) => stage_input(app, uuid).await.map(Input::File),
+        Some(stage) => stage_input(app, uuid)
+            .await
+            .map(|path| Input::File(path, stage.clone())),
         None => app
             .blobs
             .get(&BlobKey::new(BlobKind::Input, uuid))
@@ -134,9 +136,9 @@ async fn execute(app: &Arc<App>, job: JobRecord) {
                         Ok(p) => run_stages(&app2, uuid, p.cloud, &stages, &p2, &current),
                         Err(e) => Outcome::Failed(failure("input-corrupt", e)),
                     },
-                    Input::File(path) => run_tiled(&app2, uuid, path, &stages, &p2, &current),
+                    Input::File(path, stage) => run_tiled(&app2, uuid, path, stage, &p2, &current),
                 };
-                if let Input::File(path) = &input {
+                if let Input::File(path, _) = &input {
                     let _ = std::fs::remove_file(path);
                 }
                 out
@@ -208,10 +210,11 @@ async fn execute(app: &Arc<App>, job: JobRecord) {
     );
 }
 
-/// A job's input: the stored bytes, or (for a tiled upsample) a staging copy of the file.
+/// A job's input: the stored bytes, or (for a tiled upsample) a staging copy of the file and
+/// the job's one stage.
 enum Input {
     Bytes(Vec<u8>),
-    File(std::path::PathBuf),
+    File(std::path::PathBuf, pipeline::Stage),
 }
 
 /// The job's one stage when it is an upsample that runs in tiles: it streams, tiles are on
@@ -251,13 +254,14 @@ async fn stage_input(app: &App, uuid: uuid::Uuid) -> Result<std::path::PathBuf, 
     }
 }
 
-/// Runs a one-stage upsample on the staged input file `path`, tile by tile when the file
-/// streams and carries normals (flat memory, same result), else on the cloud read whole.
+/// Runs the job's one stage, an upsample, on the staged input file `path`, tile by tile when
+/// the file streams and carries normals (flat memory, same result), else on the cloud read
+/// whole.
 fn run_tiled(
     app: &App,
     uuid: uuid::Uuid,
     path: &std::path::Path,
-    stages: &[pipeline::Stage],
+    stage: &pipeline::Stage,
     progress: &Progress,
     current: &std::sync::Mutex<String>,
 ) -> Outcome {
@@ -267,9 +271,6 @@ fn run_tiled(
     let mut src = match open() {
         Ok(s) => s,
         Err(e) => return corrupt(e),
-    };
-    let [stage] = stages else {
-        return Outcome::Failed(failure("bad-pipeline", "a tiled job runs one stage"));
     };
     let tile = app.config.upsample_tile;
     let tiled = match pipeline::tiled::worth_tiling(&mut src, tile) {
@@ -284,19 +285,23 @@ fn run_tiled(
                 Err(e) => return corrupt(e),
             },
         };
-        return run_stages(app, uuid, cloud, stages, progress, current);
+        return run_stages(
+            app,
+            uuid,
+            cloud,
+            std::slice::from_ref(stage),
+            progress,
+            current,
+        );
     }
     drop(src);
-    if let Ok(mut c) = current.lock() {
-        *c = stage.name().to_string();
-    }
-    let t = Instant::now();
+    let t = begin(current, stage);
     let scratch =
         match pipeline::tiled::Scratch::beside(&app.blobs.staging().join(uuid.to_string())) {
             Ok(s) => s,
             Err(e) => return Outcome::Failed(failure("result-unwritable", e.to_string())),
         };
-    let out = stream_result(app, uuid, |emit| {
+    stream_result(app, uuid, stage, t, |emit| {
         let (t, ran) = pipeline::upsample_tiled(open, stage, tile, scratch.path(), progress, emit)?;
         app.metrics.tiles_processed.inc_by(t.tiles as u64);
         if t.short > 0 {
@@ -306,18 +311,32 @@ fn run_tiled(
             );
         }
         Ok(ran)
-    });
-    if let Outcome::Streamed { .. } = out {
-        lifecycle::stage_done(app, stage.name(), t.elapsed().as_secs_f64());
-    }
-    out
+    })
 }
 
-/// Writes a streamed last stage's output to a staging file as `produce` hands it chunks;
-/// the outcome carries the file.
+/// Marks `stage` as the job's current one; returns when it began.
+fn begin(current: &std::sync::Mutex<String>, stage: &pipeline::Stage) -> Instant {
+    if let Ok(mut c) = current.lock() {
+        *c = stage.name().to_string();
+    }
+    Instant::now()
+}
+
+/// A stage's failure as the job's outcome.
+fn stage_failed(e: PipelineError) -> Outcome {
+    match e {
+        PipelineError::Cancelled => Outcome::Cancelled,
+        e => Outcome::Failed(failure(e.code(), e.to_string())),
+    }
+}
+
+/// Writes the streamed last `stage`'s output (begun at `began`) to a staging file as
+/// `produce` hands it chunks, and records the stage's time; the outcome carries the file.
 fn stream_result(
     app: &App,
     uuid: uuid::Uuid,
+    stage: &pipeline::Stage,
+    began: Instant,
     produce: impl FnOnce(
         &mut dyn FnMut(&crate::core::cloud::PointCloud) -> Result<(), StreamFail>,
     ) -> Result<pipeline::RanWith, StreamFail>,
@@ -335,8 +354,7 @@ fn stream_result(
     });
     let ran = match streamed {
         Ok(ran) => ran,
-        Err(StreamFail::Stage(PipelineError::Cancelled)) => return Outcome::Cancelled,
-        Err(StreamFail::Stage(e)) => return Outcome::Failed(failure(e.code(), e.to_string())),
+        Err(StreamFail::Stage(e)) => return stage_failed(e),
         Err(StreamFail::Write(e)) => return unwritable(e),
         Err(StreamFail::Read(e)) => {
             return Outcome::Failed(failure("input-corrupt", e.to_string()))
@@ -345,6 +363,7 @@ fn stream_result(
     if let Err(e) = sink.finish() {
         return unwritable(e);
     }
+    lifecycle::stage_done(app, stage.name(), began.elapsed().as_secs_f64());
     Outcome::Streamed { ran, points, file }
 }
 
@@ -359,36 +378,24 @@ fn run_stages(
     if let Err(e) = pipeline::Stage::validate_all(stages) {
         return Outcome::Failed(failure(e.code(), e.to_string()));
     }
-    let stage_failed = |e: PipelineError| match e {
-        PipelineError::Cancelled => Outcome::Cancelled,
-        e => Outcome::Failed(failure(e.code(), e.to_string())),
-    };
     // A last stage that streams writes the result as it runs, so it is never held whole.
     let (head, last) = match stages.split_last() {
         Some((last, head)) if pipeline::streams(last) => (head, Some(last)),
         _ => (stages, None),
     };
     let mut run = pipeline::Run::new(cloud);
-    let begin = |stage: &pipeline::Stage| {
-        if let Ok(mut c) = current.lock() {
-            *c = stage.name().to_string();
-        }
-        Instant::now()
-    };
     for stage in head {
-        let t = begin(stage);
+        let t = begin(current, stage);
         if let Err(e) = run.stage(stage, progress) {
             return stage_failed(e);
         }
         lifecycle::stage_done(app, stage.name(), t.elapsed().as_secs_f64());
     }
     if let Some(stage) = last {
-        let t = begin(stage);
-        let out = stream_result(app, uuid, |emit| run.stream(stage, progress, emit));
-        if let Outcome::Streamed { .. } = out {
-            lifecycle::stage_done(app, stage.name(), t.elapsed().as_secs_f64());
-        }
-        return out;
+        let t = begin(current, stage);
+        return stream_result(app, uuid, stage, t, |emit| {
+            run.stream(stage, progress, emit)
+        });
     }
     if progress.is_cancelled() {
         return Outcome::Cancelled;
