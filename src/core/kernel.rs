@@ -9,12 +9,19 @@ pub fn exp_neg(x: f32) -> f32 {
     let t = x.max(-87.0) * LOG2E;
     // Adding 1.5·2^23 rounds to the nearest integer without a libm call, so loops vectorise.
     const MAGIC: f32 = 12_582_912.0;
-    let k = (t + MAGIC) - MAGIC;
+    let shifted = t + MAGIC;
+    let k = shifted - MAGIC;
     let f = t - k;
     let p = 1.0
         + f * (std::f32::consts::LN_2
             + f * (0.240_226_5 + f * (0.055_504_11 + f * (0.009_618_129 + f * 0.001_333_355))));
-    p * f32::from_bits(((k as i32 + 127) as u32) << 23)
+    // The low bits of `shifted` hold k + 2^22: integer arithmetic on them vectorises, where
+    // `k as i32` (a saturating cast) did not.
+    let biased = shifted
+        .to_bits()
+        .wrapping_sub(MAGIC.to_bits())
+        .wrapping_add(127);
+    p * f32::from_bits(biased << 23)
 }
 
 #[cfg(test)]

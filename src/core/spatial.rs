@@ -1,6 +1,8 @@
-//! k-d tree over point positions (kiddo v6): k-NN and fixed-radius queries, and δ.
+//! k-d tree over point positions (kiddo v6): k-NN and fixed-radius queries (one query per
+//! block of nearby points, when the queries are the tree's own points), and δ.
 
 use std::num::NonZero;
+use std::sync::atomic::{AtomicU64, Ordering};
 
 use glam::Vec3;
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
@@ -14,7 +16,27 @@ use crate::core::seed::run_rng;
 pub struct KdTree {
     tree: ImmutableKdTree<f32, 3>,
     len: usize,
+    /// Unique per tree in this process: a [`BlockScratch`] knows whose candidates it holds.
+    id: u64,
 }
+
+/// Consecutive points per block of [`KdTree::within_of_point`].
+const BLOCK: usize = 8;
+
+/// Per-thread buffers of [`KdTree::within_of_point`]: the candidates of the last block.
+#[derive(Default)]
+pub struct BlockScratch {
+    /// (tree id, radius bits, block) of the candidates held.
+    key: Option<(u64, u32, usize)>,
+    /// Whether the block was compact enough to share one query.
+    shared: bool,
+    cand: Vec<u32>,
+    x: Vec<f32>,
+    y: Vec<f32>,
+    z: Vec<f32>,
+}
+
+static NEXT_TREE_ID: AtomicU64 = AtomicU64::new(0);
 
 impl KdTree {
     /// Builds the tree; positions must be finite (see [`crate::core::cloud::PointCloud::validate`]).
@@ -25,6 +47,7 @@ impl KdTree {
         Self {
             tree,
             len: positions.len(),
+            id: NEXT_TREE_ID.fetch_add(1, Ordering::Relaxed),
         }
     }
 
@@ -60,6 +83,64 @@ impl KdTree {
             .within::<SquaredEuclidean<f32>>(radius * radius)
             .unsorted()
             .visit(|r| out.push(r.item));
+    }
+
+    /// [`Self::within_into`] of `positions[i]`, where `positions` are the points the tree was
+    /// built on, in the order given (Morton order keeps a block's points together): one tree
+    /// query over radius + the block's extent per block of consecutive points, filtered per
+    /// point. The same set as `within_into`, in another order. A 100,000-point cloud at 8δ
+    /// answered in 2.5 µs per plain query (docs/results.md).
+    pub fn within_of_point(
+        &self,
+        positions: &[Vec3],
+        i: usize,
+        radius: f32,
+        s: &mut BlockScratch,
+        out: &mut Vec<u32>,
+    ) {
+        let block = i / BLOCK;
+        let key = (self.id, radius.to_bits(), block);
+        if s.key != Some(key) {
+            s.key = Some(key);
+            let pts = &positions[block * BLOCK..((block + 1) * BLOCK).min(positions.len())];
+            let (lo, hi) = pts
+                .iter()
+                .fold((Vec3::INFINITY, Vec3::NEG_INFINITY), |(lo, hi), &p| {
+                    (lo.min(p), hi.max(p))
+                });
+            let centre = (lo + hi) / 2.0;
+            let extent = (hi - lo).length() / 2.0;
+            // A block spread wider than the radius (a jump of the Morton curve) would fetch
+            // more candidates than it saves.
+            s.shared = extent <= radius;
+            if s.shared {
+                self.within_into(centre, radius + extent, &mut s.cand);
+                s.x.clear();
+                s.y.clear();
+                s.z.clear();
+                for &j in &s.cand {
+                    let q = positions[j as usize];
+                    s.x.push(q.x);
+                    s.y.push(q.y);
+                    s.z.push(q.z);
+                }
+            }
+        }
+        if !s.shared {
+            self.within_into(positions[i], radius, out);
+            return;
+        }
+        let (p, r2) = (positions[i], radius * radius);
+        // Branch-free: about half the candidates pass, in no pattern a branch could predict.
+        out.clear();
+        out.resize(s.cand.len(), 0);
+        let mut n = 0;
+        for (&j, ((&x, &y), &z)) in s.cand.iter().zip(s.x.iter().zip(&s.y).zip(&s.z)) {
+            let (dx, dy, dz) = (x - p.x, y - p.y, z - p.z);
+            out[n] = j;
+            n += usize::from(dx * dx + dy * dy + dz * dz <= r2);
+        }
+        out.truncate(n);
     }
 
     /// Indices of all points within `radius` of `q`, unsorted.
@@ -403,6 +484,38 @@ mod tests {
         let k = t.knn(q, 5);
         assert_eq!(k.len(), 5);
         assert!(k.windows(2).all(|w| w[0].1 <= w[1].1));
+    }
+
+    #[test]
+    fn block_queries_find_the_same_neighbours_as_plain_ones() {
+        // A noisy sphere in Morton order (compact blocks), the same points in random order
+        // (blocks wider than the radius, answered one by one), and two trees over one cloud:
+        // the second tree must not reuse the first one's candidates.
+        let mut rng = run_rng(3);
+        let raw: Vec<Vec3> = (0..3000)
+            .map(|_| {
+                let v = Vec3::new(rng.random(), rng.random(), rng.random()) - 0.5;
+                v.normalize_or(Vec3::X) * (1.0 + 0.01 * rng.random::<f32>())
+            })
+            .collect();
+        let order = spatial_order(&raw);
+        let sorted: Vec<Vec3> = order.iter().map(|&i| raw[i as usize]).collect();
+        for pts in [&sorted, &raw] {
+            let (a, b) = (KdTree::new(pts), KdTree::new(pts));
+            let mut s = BlockScratch::default();
+            let (mut got, mut want) = (Vec::new(), Vec::new());
+            for tree in [&a, &b] {
+                for radius in [0.1, 0.3] {
+                    for i in 0..pts.len() {
+                        tree.within_of_point(pts, i, radius, &mut s, &mut got);
+                        tree.within_into(pts[i], radius, &mut want);
+                        got.sort_unstable();
+                        want.sort_unstable();
+                        assert_eq!(got, want, "point {i}, radius {radius}");
+                    }
+                }
+            }
+        }
     }
 
     #[test]

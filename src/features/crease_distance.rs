@@ -10,7 +10,8 @@ use glam::Vec3;
 use crate::core::progress::Progress;
 use crate::core::spatial;
 use crate::features::edge_points;
-use crate::features::sheets::{self, Jet, Sheet, SheetScratch};
+use crate::features::jet::{self, Jet};
+use crate::features::sheets::{self, Sheet, SheetScratch};
 use crate::local::representation::Cloud;
 
 /// Field value at or above which a point's s is recomputed from its crease.
@@ -83,7 +84,7 @@ impl Face {
             .clone()
             .fold((0usize, Vec3::ZERO), |(k, s), (q, _, _)| (k + 1, s + q));
         (count >= MIN_FACE_POINTS).then(|| {
-            let (at, n) = sheets::pca_plane(p, n, items);
+            let (at, n) = jet::pca_plane(p, n, items);
             Face {
                 at,
                 n,
@@ -198,7 +199,7 @@ fn refit(c: &Cloud, nbrs: &[u32], p: Vec3, mut faces: [Face; 2]) -> Option<Fit> 
     // Curved faces (a hole's wall, a revolved part) stand off their planes near the crease.
     let jet = |which: usize| {
         let items = members(positions, nbrs, faces, x, band, which);
-        sheets::fit_jet(faces[which].at, faces[which].n, items, JET_F)
+        jet::fit_jet(faces[which].at, faces[which].n, items, JET_F)
     };
     let jets = [jet(0)?, jet(1)?];
     x = sheets::jet_crease(&jets[0], &jets[1], x, CREASE_COS)?;

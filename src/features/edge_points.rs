@@ -9,8 +9,9 @@ use rayon::prelude::*;
 use crate::core::kernel::exp_neg;
 use crate::core::progress::Progress;
 use crate::core::spatial::{self, KdTree};
+use crate::features::jet::Jet;
 use crate::features::refit::Refit;
-use crate::features::sheets::{self, Jet, Sheet, SheetScratch};
+use crate::features::sheets::{self, Sheet, SheetScratch};
 use crate::local::representation::Cloud;
 
 /// A point this close to a second sheet, in δ, places a clone on their crease. Points are about

@@ -7,6 +7,7 @@ pub mod edge_points;
 pub mod edges;
 pub mod field;
 pub mod infer;
+pub mod jet;
 pub mod refit;
 pub mod segment;
 pub mod sharpness;

@@ -10,7 +10,7 @@ use glam::Vec3;
 use crate::core::kernel::exp_neg;
 use crate::core::progress::Progress;
 use crate::core::spatial::KdTree;
-use crate::features::sheets::{self, Jet};
+use crate::features::jet::{self, Jet};
 
 /// The refit's support radius, in multiples of the sheets' radius (32δ at R = 8δ): on the val
 /// split 24δ, 32δ and 40δ gave near-edge D2M ratios 0.64, 0.57 and 0.54 at 1.5δ, but 40δ made
@@ -90,6 +90,14 @@ pub struct Refit {
     pub deviation: f32,
 }
 
+/// Band points in one cell of this size (in δ) whose smoothed normals agree share one face:
+/// a jet over 32δ barely changes across a few δ, and one fit per point was a third of the
+/// smoothing's time (docs/results.md).
+const SHARE_CELL: f32 = 6.0;
+
+/// ... agree: within 8°.
+const SHARE_COS: f32 = 0.99;
+
 /// Refits the points where `band` is set, over `SUPPORT` times the sheets' radius
 /// `sheet_radius` (input units); the others, and those whose refit fails or steps too far, get
 /// `None`. Measures each face's deviation when `deviation` (the last round: edge points read
@@ -103,16 +111,97 @@ pub fn refit(
     step: &str,
 ) -> Vec<Option<Refit>> {
     let tree = KdTree::new(g.positions);
-    progress.map_indexed(g.positions.len(), step, |i| {
-        if !band[i] {
-            return None;
-        }
+    let groups = share_groups(g, band);
+    let fitted = progress.map_indexed(groups.len(), step, |k| {
+        let (centre, members) = (groups[k].0, &groups[k].1);
         thread_local!(static S: std::cell::RefCell<Scratch> = std::cell::RefCell::new(Scratch::default()));
         S.with(|s| {
-            let r = refit_point(g, &tree, i, sheet_radius, deviation, &mut s.borrow_mut())?;
-            (r.position.distance(g.positions[i]) <= MAX_STEP * g.delta).then_some(r)
+            let s = &mut *s.borrow_mut();
+            let within = |r: &Refit, x: Vec3| {
+                r.position.is_finite() && r.position.distance(x) <= MAX_STEP * g.delta
+            };
+            let shared = refit_point(g, &tree, centre as usize, sheet_radius, deviation, s);
+            members
+                .iter()
+                .filter_map(|&i| {
+                    let x = g.positions[i as usize];
+                    let on_shared = shared.and_then(|face| {
+                        let (position, normal) = face.face.under(x);
+                        let r = Refit {
+                            position,
+                            normal,
+                            ..face
+                        };
+                        within(&r, x).then_some(r)
+                    });
+                    // A member the shared face does not take gets its own fit, as it would
+                    // without sharing.
+                    let r = on_shared.or_else(|| {
+                        (i != centre)
+                            .then(|| {
+                                refit_point(g, &tree, i as usize, sheet_radius, deviation, s)
+                            })
+                            .flatten()
+                            .filter(|r| within(r, x))
+                    })?;
+                    Some((i, r))
+                })
+                .collect::<Vec<(u32, Refit)>>()
         })
-    })
+    });
+    let mut out = vec![None; g.positions.len()];
+    for (i, r) in fitted.into_iter().flatten() {
+        out[i as usize] = Some(r);
+    }
+    out
+}
+
+/// The band points in groups that share a face: (the member whose fit they share, the
+/// members), grouped by [`SHARE_CELL`] and [`SHARE_COS`], and within [`TOLERANCE`] of one
+/// plane. Deterministic: the groups and their
+/// order depend on the points alone.
+fn share_groups(g: Guide, band: &[bool]) -> Vec<(u32, Vec<u32>)> {
+    let cell = SHARE_CELL * g.delta;
+    let mut keyed: Vec<([i32; 3], u32)> = (0..g.positions.len())
+        .filter(|&i| band[i])
+        .map(|i| {
+            let c = (g.positions[i] / cell).floor();
+            ([c.x as i32, c.y as i32, c.z as i32], i as u32)
+        })
+        .collect();
+    keyed.sort_unstable();
+    let mut groups = Vec::new();
+    let mut rest: Vec<u32> = Vec::new();
+    for run in keyed.chunk_by(|a, b| a.0 == b.0) {
+        rest.clear();
+        rest.extend(run.iter().map(|&(_, i)| i));
+        while let Some(&first) = rest.first() {
+            let (x0, n0) = (g.positions[first as usize], g.normals[first as usize]);
+            // One face: normals that agree, and positions on one plane (not both walls of a
+            // slot).
+            let (members, others): (Vec<u32>, Vec<u32>) = rest.iter().partition(|&&i| {
+                let j = i as usize;
+                g.normals[j].dot(n0) >= SHARE_COS
+                    && n0.dot(g.positions[j] - x0).abs() <= TOLERANCE * g.delta
+            });
+            rest = others;
+            // The fit is centred on the member nearest the group's centroid.
+            let c = members
+                .iter()
+                .map(|&i| g.positions[i as usize])
+                .sum::<Vec3>()
+                / members.len() as f32;
+            let centre = *members
+                .iter()
+                .min_by(|&&a, &&b| {
+                    let (pa, pb) = (g.positions[a as usize], g.positions[b as usize]);
+                    pa.distance_squared(c).total_cmp(&pb.distance_squared(c))
+                })
+                .unwrap_or(&first);
+            groups.push((centre, members));
+        }
+    }
+    groups
 }
 
 /// Point `i`'s projection onto the jet of the input samples on its face.
@@ -232,7 +321,7 @@ fn jet(
     from: &[Vec3],
     normals: &[Vec3],
     stride: usize,
-) -> Option<sheets::Jet> {
+) -> Option<Jet> {
     let items = || {
         s.nbrs
             .iter()
@@ -241,8 +330,7 @@ fn jet(
             .filter(move |(_, &k)| stride <= 1 || (k as usize).is_multiple_of(stride))
             .map(|((&j, &w), _)| (from[j as usize], normals[j as usize], w))
     };
-    let (foot, up) = sheets::pca_plane(x, n, items());
-    sheets::fit_jet(foot, up, items(), CURVATURE_F)
+    jet::plane_and_jet(x, n, items(), CURVATURE_F).1
 }
 
 #[cfg(test)]
@@ -322,6 +410,44 @@ mod tests {
             / near.len() as f32;
         // Measured: 0.025δ against 0.14δ.
         assert!(wide < 0.3 * narrow, "refit {wide}δ, sheets at 8δ {narrow}δ");
+    }
+
+    #[test]
+    fn shared_faces_hold_each_band_point_once_and_never_span_an_edge() {
+        // Both faces of a 90° ridge on a 0.05 grid, every point in the band.
+        let (mut pos, mut nrm) = (Vec::new(), Vec::new());
+        for i in 0..30 {
+            for j in 0..40 {
+                let (u, v) = (-(i as f32) * 0.05 - 0.025, j as f32 * 0.05 - 1.0);
+                pos.extend([Vec3::new(u, v, 0.0), Vec3::new(0.0, v, u)]);
+                nrm.extend([Vec3::Z, Vec3::X]);
+            }
+        }
+        let d = delta(&pos, &KdTree::new(&pos));
+        let g = Guide {
+            input: &pos,
+            positions: &pos,
+            normals: &nrm,
+            delta: d,
+        };
+        let band: Vec<bool> = (0..pos.len()).map(|i| i % 3 != 0).collect();
+        let groups = share_groups(g, &band);
+        let mut seen = vec![0; pos.len()];
+        for (centre, members) in &groups {
+            assert!(members.contains(centre));
+            let n = nrm[*centre as usize];
+            for &m in members {
+                seen[m as usize] += 1;
+                assert_eq!(nrm[m as usize], n, "group of {centre} spans the edge");
+                let gap = pos[m as usize] - pos[*centre as usize];
+                assert!(gap.abs().max_element() < SHARE_CELL * d, "{gap}");
+            }
+        }
+        for i in 0..pos.len() {
+            assert_eq!(seen[i], usize::from(band[i]), "point {i}");
+        }
+        // Sharing is what makes the refit fast: over four points a fit here.
+        assert!(groups.len() * 4 < band.iter().filter(|&&b| b).count());
     }
 
     #[test]

@@ -6,7 +6,9 @@
 use glam::{Vec2, Vec3};
 
 use crate::core::kernel::exp_neg;
-use crate::core::normals::sym_eigen;
+use crate::core::lanes;
+use crate::core::spatial::BlockScratch;
+use crate::features::jet::{self, Jet};
 use crate::local::representation::Cloud;
 
 /// Most sheets per neighbourhood: three faces meet at a box corner, and one of them may come
@@ -35,13 +37,6 @@ const MIN_SHARE: f32 = 0.03;
 /// would hold the outlier where it is.
 const MIN_MODE_WEIGHT: f32 = 4.0;
 
-/// Scales the variance in the jet's shrink factor. Shrinking toward the plane trades the
-/// jet's variance for a bias that later passes do not average away: on the val split, 4 gave
-/// all-point D2M ratios 0.555 / 0.626 (1.5δ / 3δ) against 0.646 / 0.692 unshrunk, but shrank
-/// a low-noise sphere by half its noise; 0.5 (0.605 / 0.670) is the largest tried that keeps
-/// that shrinkage under a quarter of the noise (docs/results.md).
-const JET_VARIANCE_INFLATION: f64 = 0.5;
-
 /// Two layers of one mode's points must lie this many within-layer deviations apart: one
 /// noisy face, even a uniform spread of heights, splits at under 3.5.
 const LAYER_GAP: f32 = 4.0;
@@ -63,9 +58,6 @@ const DENSITY_SAMPLES: usize = 64;
 /// Mean-shift steps per mode.
 const SHIFT_STEPS: usize = 4;
 
-/// A sheet's plane fitted from positions must face within 45° of its mode's normals.
-const AGREE_COS: f32 = 0.707;
-
 /// One sheet: the projection of the query point onto a surface fitted to one normal mode.
 #[derive(Debug, Clone, Copy)]
 pub struct Sheet {
@@ -81,6 +73,7 @@ pub struct Sheet {
 #[derive(Default)]
 pub struct SheetScratch {
     nbrs: Vec<u32>,
+    block: BlockScratch,
     /// The neighbours' positions and normals, gathered once per query: every loop below reads
     /// them several times.
     pos: Vec<Vec3>,
@@ -124,12 +117,10 @@ impl Normals {
         for v in [&mut self.x, &mut self.y, &mut self.z, &mut self.w] {
             v.clear();
         }
-        for (n, &w) in nrm.iter().zip(ws).step_by(step) {
-            self.x.push(n.x);
-            self.y.push(n.y);
-            self.z.push(n.z);
-            self.w.push(w);
-        }
+        self.x.extend(nrm.iter().step_by(step).map(|n| n.x));
+        self.y.extend(nrm.iter().step_by(step).map(|n| n.y));
+        self.z.extend(nrm.iter().step_by(step).map(|n| n.z));
+        self.w.extend(ws.iter().step_by(step));
     }
 
     /// Each normal's weight times its angular kernel to `m`, into `out`: the same values as
@@ -153,8 +144,22 @@ impl Normals {
 /// Gaussian has σ = radius/2, flatter than the kernel's radius/3: one face of an edge has only
 /// half the neighbours, and the fits' error there was mostly variance (docs/results.md).
 pub fn fit(c: &Cloud, p: Vec3, radius: f32, quadric: bool, s: &mut SheetScratch) {
-    s.sheets.clear();
     c.tree.within_into(p, radius, &mut s.nbrs);
+    fit_neighbours(c, p, radius, quadric, s);
+}
+
+/// [`fit`] of the cloud's point `i`, its neighbours found by
+/// [`within_of_point`](crate::core::spatial::KdTree::within_of_point) (the
+/// cloud's tree must be over its positions).
+pub fn fit_point(c: &Cloud, i: usize, radius: f32, quadric: bool, s: &mut SheetScratch) {
+    c.tree
+        .within_of_point(c.positions, i, radius, &mut s.block, &mut s.nbrs);
+    fit_neighbours(c, c.positions[i], radius, quadric, s);
+}
+
+/// [`fit`] over the neighbours in `s.nbrs`.
+fn fit_neighbours(c: &Cloud, p: Vec3, radius: f32, quadric: bool, s: &mut SheetScratch) {
+    s.sheets.clear();
     if s.nbrs.len() < 3 {
         return;
     }
@@ -175,7 +180,7 @@ pub fn fit(c: &Cloud, p: Vec3, radius: f32, quadric: bool, s: &mut SheetScratch)
             0.0
         }
     }));
-    let total: f32 = s.ws.iter().sum();
+    let total = lanes::sum(&s.ws);
     let stride = s.nbrs.len().div_ceil(CANDIDATES);
     // The density only ranks the starts, so a subsample of the neighbours estimates it; the
     // shift and the fits see them all.
@@ -185,7 +190,7 @@ pub fn fit(c: &Cloud, p: Vec3, radius: f32, quadric: bool, s: &mut SheetScratch)
     s.density.clear();
     for a in (0..s.nbrs.len()).step_by(stride) {
         s.sub.kernel(s.nrm[a], &mut s.kernel);
-        let d: f32 = s.kernel.iter().sum();
+        let d = lanes::sum(&s.kernel);
         s.density.push((d * sample as f32, a as u32));
     }
     s.density.sort_unstable_by(|x, y| y.0.total_cmp(&x.0));
@@ -206,13 +211,15 @@ pub fn fit(c: &Cloud, p: Vec3, radius: f32, quadric: bool, s: &mut SheetScratch)
         let mut merged = false;
         for step in 0..SHIFT_STEPS {
             let last = step + 1 == SHIFT_STEPS;
-            let (mut sum, mut sw) = (Vec3::ZERO, 0.0);
-            let (normals, step) = if last { (&s.all, 1) } else { (&s.sub, sample) };
+            let normals = if last { &s.all } else { &s.sub };
             normals.kernel(m, &mut s.kernel);
-            for (&k, &nj) in s.kernel.iter().zip(s.nrm.iter().step_by(step)) {
-                sum += k * nj;
-                sw += k;
-            }
+            let k = &s.kernel;
+            let sum = Vec3::new(
+                lanes::dot(k, &normals.x),
+                lanes::dot(k, &normals.y),
+                lanes::dot(k, &normals.z),
+            );
+            let sw = lanes::sum(k);
             m = sum.normalize_or(m);
             share = sw / total;
             if modes[..found].iter().any(|o| o.dot(m) > SAME_MODE_COS) {
@@ -259,7 +266,7 @@ pub fn fit(c: &Cloud, p: Vec3, radius: f32, quadric: bool, s: &mut SheetScratch)
                 }
             }
         }
-        if cut && mw.iter().sum::<f32>() < min_weight {
+        if cut && lanes::sum(mw) < min_weight {
             continue;
         }
         let mut layers = 1;
@@ -289,7 +296,7 @@ pub fn fit(c: &Cloud, p: Vec3, radius: f32, quadric: bool, s: &mut SheetScratch)
             let (foot, normal) = if quadric {
                 jet(p, m, items, radius)
             } else {
-                pca_plane(p, m, items)
+                jet::pca_plane(p, m, items)
             };
             s.sheets.push(Sheet {
                 foot,
@@ -420,16 +427,14 @@ fn layer_split(
 /// step off the plane is shrunk by how little the data support it (`1 − k·var/step²`, a
 /// positive-part James–Stein factor): on a flat face, and most on a one-sided one, the
 /// quadric's extra terms would only add variance to the foot.
-// Matrix code reads best with indices.
-#[allow(clippy::needless_range_loop)]
 fn jet(
     p: Vec3,
     m: Vec3,
-    items: impl Iterator<Item = (Vec3, Vec3, f32)> + Clone,
+    items: impl Iterator<Item = (Vec3, Vec3, f32)>,
     radius: f32,
 ) -> (Vec3, Vec3) {
-    let (foot, n) = pca_plane(p, m, items.clone());
-    match fit_jet(foot, n, items, 0.0) {
+    let ((foot, n), j) = jet::plane_and_jet(p, m, items, 0.0);
+    match j {
         Some(j) => {
             let (x, up) = j.at(Vec2::ZERO);
             if !x.is_finite() || (x - foot).length() > radius {
@@ -439,240 +444,6 @@ fn jet(
         }
         None => (foot, n),
     }
-}
-
-/// A quadric height field over a plane: h = c0 + c1 u + c2 v + c3 u² + c4 uv + c5 v².
-#[derive(Debug, Clone, Copy)]
-pub struct Jet {
-    origin: Vec3,
-    t1: Vec3,
-    t2: Vec3,
-    n: Vec3,
-    c: [f32; 6],
-}
-
-impl Jet {
-    /// The plane through `origin` with unit normal `n`, as a jet.
-    pub fn plane(origin: Vec3, n: Vec3) -> Self {
-        let (t1, t2) = n.any_orthonormal_pair();
-        Jet {
-            origin,
-            t1,
-            t2,
-            n,
-            c: [0.0; 6],
-        }
-    }
-
-    /// The surface point over (u, v) and its unit normal.
-    fn at(&self, uv: Vec2) -> (Vec3, Vec3) {
-        let (u, v, c) = (uv.x, uv.y, &self.c);
-        let h = c[0] + c[1] * u + c[2] * v + c[3] * u * u + c[4] * u * v + c[5] * v * v;
-        let (hu, hv) = (
-            c[1] + 2.0 * c[3] * u + c[4] * v,
-            c[2] + c[4] * u + 2.0 * c[5] * v,
-        );
-        let x = self.origin + self.t1 * u + self.t2 * v + self.n * h;
-        (
-            x,
-            (self.n - hu * self.t1 - hv * self.t2).normalize_or(self.n),
-        )
-    }
-
-    /// Signed height of `q` above the surface, along the base plane's normal.
-    pub(crate) fn residual(&self, q: Vec3) -> f32 {
-        let d = q - self.origin;
-        let (x, _) = self.at(Vec2::new(d.dot(self.t1), d.dot(self.t2)));
-        self.n.dot(q - x)
-    }
-
-    /// The surface point under `q` (along the base plane's normal) and its normal.
-    pub(crate) fn under(&self, q: Vec3) -> (Vec3, Vec3) {
-        let d = q - self.origin;
-        self.at(Vec2::new(d.dot(self.t1), d.dot(self.t2)))
-    }
-}
-
-/// The degree of each of the jet's terms 1, u, v, u², uv, v².
-const JET_DEGREE: [i32; 6] = [0, 1, 1, 2, 2, 2];
-
-/// The jet of the weighted points over the plane through `foot` with normal `n`, its step off
-/// the plane shrunk as [`jet`] says; the plane itself when the curvature terms' F statistic is
-/// under `curvature_f` (0: no such test). `None` when singular.
-#[allow(clippy::needless_range_loop)]
-pub(crate) fn fit_jet(
-    foot: Vec3,
-    n: Vec3,
-    items: impl Iterator<Item = (Vec3, Vec3, f32)>,
-    curvature_f: f64,
-) -> Option<Jet> {
-    let (t1, t2) = n.any_orthonormal_pair();
-    // One pass gathers the moments with weights w (the fit) and w² (its variance).
-    let mut ata = [[0f64; 6]; 6];
-    let mut bw2 = [[0f64; 6]; 6];
-    let mut atb = [0f64; 6];
-    let (mut sw, mut swhh) = (0f64, 0f64);
-    for (q, _, w) in items {
-        if w <= 1e-6 {
-            continue;
-        }
-        let d = q - foot;
-        let (u, v, h) = (d.dot(t1) as f64, d.dot(t2) as f64, d.dot(n) as f64);
-        let r = [1.0, u, v, u * u, u * v, v * v];
-        let w = w as f64;
-        sw += w;
-        swhh += w * h * h;
-        for i in 0..6 {
-            atb[i] += w * r[i] * h;
-            for j in i..6 {
-                let rr = r[i] * r[j];
-                ata[i][j] += w * rr;
-                bw2[i][j] += w * w * rr;
-            }
-        }
-    }
-    for i in 0..6 {
-        for j in 0..i {
-            ata[i][j] = ata[j][i];
-            bw2[i][j] = bw2[j][i];
-        }
-    }
-    // Lengths in units of the samples' RMS spread over the plane, so that the ridge and the
-    // solver's pivot test mean the same for a part in millimetres as in metres: with raw
-    // lengths the ridge outweighed the curvature moments (∝ length⁴) of a part 0.2 units
-    // across (regression test below).
-    let spread = ((ata[1][1] + ata[2][2]) / sw.max(f64::MIN_POSITIVE)).sqrt();
-    if !(spread.is_finite() && spread > 0.0) {
-        return None;
-    }
-    let inv = 1.0 / spread;
-    let scale: [f64; 6] = std::array::from_fn(|k| inv.powi(JET_DEGREE[k]));
-    for i in 0..6 {
-        atb[i] *= scale[i] * inv;
-        for j in 0..6 {
-            ata[i][j] *= scale[i] * scale[j];
-            bw2[i][j] *= scale[i] * scale[j];
-        }
-    }
-    swhh *= inv * inv;
-    for i in 0..6 {
-        // A little ridge keeps a strip of points (one face of a thin wall) solvable.
-        ata[i][i] += 1e-6 * sw;
-    }
-    let plane_m: [[f64; 3]; 3] = std::array::from_fn(|i| std::array::from_fn(|j| ata[i][j]));
-    let cq = solve(ata, atb)?;
-    let cp = solve(plane_m, [atb[0], atb[1], atb[2]])?;
-    let mut unit = [0f64; 6];
-    unit[0] = 1.0;
-    let alpha = solve(ata, unit)?;
-    let beta = solve(plane_m, [1.0, 0.0, 0.0])?;
-    // The foot's step c0(jet) − c0(plane) is Σ wᵢ (rᵢ·g) hᵢ with g = α − (β, 0, 0, 0); its
-    // variance is σ² gᵀ B g, B the w²-weighted moments and σ² the jet's residual variance.
-    let g: [f64; 6] = std::array::from_fn(|k| alpha[k] - if k < 3 { beta[k] } else { 0.0 });
-    let g2: f64 = (0..6)
-        .map(|i| g[i] * (0..6).map(|j| bw2[i][j] * g[j]).sum::<f64>())
-        .sum();
-    // The jet's weighted residual sum, from the normal equations.
-    let rss = (swhh - (0..6).map(|i| cq[i] * atb[i]).sum::<f64>()).max(0.0);
-    let w2 = bw2[0][0];
-    let n_eff = sw * sw / w2.max(f64::MIN_POSITIVE);
-    let var = rss / sw * n_eff / (n_eff - 6.0).max(1.0) * g2;
-    let step = cq[0] - cp[0];
-    let keep = if step * step > 0.0 {
-        (1.0 - JET_VARIANCE_INFLATION * var / (step * step)).max(0.0)
-    } else {
-        0.0
-    };
-    // The curvature terms' reduction of the residuals, per term, against the jet's residual
-    // variance; a sample of weight w counts as w̄₂ = Σw²/Σw samples.
-    let keep = if curvature_f > 0.0 {
-        let rss_plane = (swhh - (0..3).map(|i| cp[i] * atb[i]).sum::<f64>()).max(0.0);
-        let wbar2 = w2 / sw.max(f64::MIN_POSITIVE);
-        let dof = (sw - 6.0 * wbar2).max(wbar2);
-        let f = (rss_plane - rss).max(0.0) / (3.0 * wbar2) / (rss / dof).max(f64::MIN_POSITIVE);
-        if f < curvature_f {
-            0.0
-        } else {
-            keep
-        }
-    } else {
-        keep
-    };
-    // Back to input units: the term of degree d scales as spread^(1 − d).
-    let c: [f32; 6] = std::array::from_fn(|k| {
-        let plane = if k < 3 { cp[k] } else { 0.0 };
-        ((plane + keep * (cq[k] - plane)) * spread.powi(1 - JET_DEGREE[k])) as f32
-    });
-    Some(Jet {
-        origin: foot,
-        t1,
-        t2,
-        n,
-        c,
-    })
-}
-
-/// Solves the N×N system by Gaussian elimination with partial pivoting; `None` when singular.
-#[allow(clippy::needless_range_loop)]
-fn solve<const N: usize>(mut a: [[f64; N]; N], mut b: [f64; N]) -> Option<[f64; N]> {
-    for col in 0..N {
-        let piv = (col..N).max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs()))?;
-        if a[piv][col].abs() < 1e-12 {
-            return None;
-        }
-        a.swap(col, piv);
-        b.swap(col, piv);
-        for r in col + 1..N {
-            let f = a[r][col] / a[col][col];
-            for k in col..N {
-                a[r][k] -= f * a[col][k];
-            }
-            b[r] -= f * b[col];
-        }
-    }
-    let mut x = [0f64; N];
-    for r in (0..N).rev() {
-        let s: f64 = (r + 1..N).map(|k| a[r][k] * x[k]).sum();
-        x[r] = (b[r] - s) / a[r][r];
-    }
-    Some(x)
-}
-
-/// Projects `p` onto the weighted least-squares plane of the points (its normal the smallest
-/// principal axis, turned toward `m`): the positions alone decide the plane, so neighbours
-/// whose normals are blurred by the edge do not tilt it.
-pub(crate) fn pca_plane(
-    p: Vec3,
-    m: Vec3,
-    items: impl Iterator<Item = (Vec3, Vec3, f32)> + Clone,
-) -> (Vec3, Vec3) {
-    let (mut sw, mut sq) = (0.0f32, Vec3::ZERO);
-    for (q, _, w) in items.clone() {
-        sw += w;
-        sq += w * (q - p);
-    }
-    if sw <= 0.0 {
-        return (p, m);
-    }
-    let a = sq / sw;
-    let mut cov = glam::Mat3::ZERO;
-    for (q, _, w) in items {
-        let d = q - p - a;
-        cov += glam::Mat3::from_cols(d * (w * d.x), d * (w * d.y), d * (w * d.z));
-    }
-    let (_, vecs) = sym_eigen(cov);
-    let mut n = vecs[0];
-    if n.dot(m) < 0.0 {
-        n = -n;
-    }
-    // A plane the mode's own normals disagree with is a strip's: the points of one mode line
-    // up along an edge, and any plane through that line fits them. Keep the line, and turn
-    // the plane about it toward the mode.
-    if n.dot(m) < AGREE_COS {
-        n = (m - vecs[2] * m.dot(vecs[2])).normalize_or(m);
-    }
-    let c = p + a;
-    (p - n * n.dot(p - c), n)
 }
 
 impl SheetScratch {
@@ -922,83 +693,6 @@ mod tests {
         let cap = |x: f32, y: f32| 2.0 - (4.0 - x * x - y * y).sqrt();
         let (plane, jet) = (jet_error(cap, 0.01, false), jet_error(cap, 0.01, true));
         assert!(jet < 0.3 * plane, "cap: plane {plane}, jet {jet}");
-    }
-
-    #[test]
-    fn regression_a_part_a_thousand_times_smaller_gets_the_same_jet() {
-        // The solver's ridge was in absolute units: on the octagonal pocket (0.23 units
-        // across) it outweighed the curvature moments and flattened every face.
-        let cap = |x: f32, y: f32| 2.0 - (4.0 - x * x - y * y).sqrt();
-        let height_at = |scale: f32| {
-            let items = (-10..=10)
-                .flat_map(|i| (-10..=10).map(move |j| (i as f32 * 0.05, j as f32 * 0.05)))
-                .map(|(x, y)| {
-                    let w = exp_neg(-(x * x + y * y) / 0.5);
-                    (Vec3::new(x, y, cap(x, y)) * scale, Vec3::Z, w)
-                });
-            let jet = fit_jet(Vec3::ZERO, Vec3::Z, items, 0.0).expect("a jet");
-            jet.under(Vec3::new(0.4, 0.3, 0.0) * scale).0.z / scale
-        };
-        let want = cap(0.4, 0.3);
-        for scale in [1.0, 1e-3] {
-            let got = height_at(scale);
-            assert!(
-                (got - want).abs() < 0.03 * want,
-                "scale {scale}: height {got}, the cap's {want}"
-            );
-        }
-    }
-
-    /// Mean |height error| at the origin of jets fitted (with `curvature_f`) to 40 noisy
-    /// samplings of `height` over the half-disc u ≤ 0 of radius 32: one face of an edge at
-    /// u = 0, as the refit sees it.
-    fn half_disc_error(height: impl Fn(f32, f32) -> f32, noise: f32, curvature_f: f64) -> f32 {
-        use rand::Rng;
-        use rand_distr::Distribution;
-        let mut rng = crate::core::seed::run_rng(7);
-        let gauss = rand_distr::Normal::new(0.0, noise).unwrap();
-        let mut sum = 0.0;
-        for _ in 0..40 {
-            let mut items = Vec::new();
-            while items.len() < 1500 {
-                let (u, v) = (
-                    -32.0 * rng.random::<f32>(),
-                    64.0 * rng.random::<f32>() - 32.0,
-                );
-                if u * u + v * v > 32.0 * 32.0 {
-                    continue;
-                }
-                let e = gauss.sample(&mut rng);
-                let w = exp_neg(-(u * u + v * v) / (2.0 * 16.0 * 16.0));
-                items.push((Vec3::new(u, v, height(u, v) + e), Vec3::Z, w));
-            }
-            let jet = fit_jet(Vec3::ZERO, Vec3::Z, items.into_iter(), curvature_f).unwrap();
-            sum += (jet.under(Vec3::ZERO).0.z - height(0.0, 0.0)).abs();
-        }
-        sum / 40.0
-    }
-
-    #[test]
-    fn the_curvature_test_flattens_a_noisy_half_plane_and_keeps_a_curved_one() {
-        // A flat face, noise 1.5: at the edge the jet's free curvature is all variance, which
-        // the shrink alone leaves in part (here 0.081 against 0.063 with the refit's threshold, 10).
-        let flat = |_: f32, _: f32| 0.0;
-        let (free, tested) = (
-            half_disc_error(flat, 1.5, 0.0),
-            half_disc_error(flat, 1.5, 10.0),
-        );
-        assert!(
-            tested < 0.9 * free,
-            "flat: untested {free}, tested {tested}"
-        );
-        // A cylinder of radius 30 across the edge: the test keeps the jet (0.10 off), where
-        // the plane is 1.8 off.
-        let bent = |u: f32, _: f32| u * u / 60.0;
-        let (plane, tested) = (
-            half_disc_error(bent, 1.5, 1e9),
-            half_disc_error(bent, 1.5, 10.0),
-        );
-        assert!(tested < 0.5 * plane, "bent: plane {plane}, tested {tested}");
     }
 
     #[test]

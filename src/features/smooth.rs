@@ -553,10 +553,11 @@ const DEGENERATE_SPREAD: f32 = 1e-4;
 
 /// Which points have a degenerate neighbourhood within `radius` (input units).
 fn degenerate_neighbourhoods(f: &Field, radius: f32) -> Vec<bool> {
-    f.positions
-        .par_iter()
-        .map_init(Vec::new, |nbrs, &p| {
-            f.tree.within_into(p, radius, nbrs);
+    (0..f.positions.len())
+        .into_par_iter()
+        .map_init(Default::default, |(nbrs, block), i| {
+            let p = f.positions[i];
+            f.tree.within_of_point(f.positions, i, radius, block, nbrs);
             if nbrs.len() < 3 {
                 return true;
             }
@@ -644,7 +645,7 @@ fn sheets_pass(
         S.with(|s| {
             let mut s = s.borrow_mut();
             let p = f.positions[i];
-            sheets::fit(&f.cloud, p, radius, sphere, &mut s);
+            sheets::fit_point(&f.cloud, i, radius, sphere, &mut s);
             let sided = s.sheets.len() > 1;
             let crease = if sided {
                 edge_points::crease_of(&s, p, f.delta, CREASE_COS)
