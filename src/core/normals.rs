@@ -25,9 +25,13 @@ pub fn sym_eigen(m: Mat3) -> ([f32; 3], [Vec3; 3]) {
         }
     }
     let mut v = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0f64]];
+    // Converged when the off-diagonal is 1e-12 of the matrix's size, far below f32's
+    // resolution: an absolute bound made small matrices (a part in metres) sweep to f64's.
+    let size = (0..3).map(|i| a[i][i].powi(2)).sum::<f64>()
+        + 2.0 * (a[0][1].powi(2) + a[0][2].powi(2) + a[1][2].powi(2));
     for _ in 0..32 {
         let off = a[0][1].powi(2) + a[0][2].powi(2) + a[1][2].powi(2);
-        if off < 1e-30 {
+        if off <= 1e-24 * size || off < 1e-300 {
             break;
         }
         for (p, q) in [(0, 1), (0, 2), (1, 2)] {

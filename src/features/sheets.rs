@@ -25,6 +25,12 @@ const BANDWIDTH: f32 = 0.26;
 /// Modes closer than this (cosine of 25°) are one sheet.
 const SAME_MODE_COS: f32 = 0.906;
 
+/// A neighbourhood whose normals all lie within this (cosine of 12.5°, half of 25°) of their
+/// mean has one mode. After the first pass most of a part's points have such a neighbourhood
+/// (56–63% on the 100,000-point fandisk cloud), and the density of every candidate was most of
+/// the mode search's time.
+const NARROW_COS: f32 = 0.976;
+
 /// Modes further apart than this (cosine of 40°) do not share neighbours: each neighbour
 /// counts for the one its normal is nearest.
 const DISTINCT_MODES_COS: f32 = 0.766;
@@ -85,7 +91,8 @@ pub struct SheetScratch {
     sub: Normals,
     /// One kernel value per neighbour, summed in order afterwards.
     kernel: Vec<f32>,
-    density: Vec<(f32, u32)>,
+    /// Mean-shift starts with their estimated density.
+    density: Vec<(f32, Vec3)>,
     /// Per sheet, each neighbour's spatial weight times its normal's agreement with the mode
     /// (and zero off the sheet's layer).
     sheet_ws: [Vec<f32>; MAX_SHEETS],
@@ -121,6 +128,30 @@ impl Normals {
         self.y.extend(nrm.iter().step_by(step).map(|n| n.y));
         self.z.extend(nrm.iter().step_by(step).map(|n| n.z));
         self.w.extend(ws.iter().step_by(step));
+    }
+
+    /// The weighted mean direction of the normals.
+    fn mean(&self) -> Vec3 {
+        Vec3::new(
+            lanes::dot(&self.w, &self.x),
+            lanes::dot(&self.w, &self.y),
+            lanes::dot(&self.w, &self.z),
+        )
+        .normalize_or(Vec3::Z)
+    }
+
+    /// Whether every normal of positive weight is within `cos` of `m`.
+    fn within_cone(&self, m: Vec3, cos: f32) -> bool {
+        let mut lowest = f32::INFINITY;
+        for (((&x, &y), &z), &w) in self.x.iter().zip(&self.y).zip(&self.z).zip(&self.w) {
+            let c = if w > 0.0 {
+                m.x * x + m.y * y + m.z * z
+            } else {
+                1.0
+            };
+            lowest = lowest.min(c);
+        }
+        lowest >= cos
     }
 
     /// Each normal's weight times its angular kernel to `m`, into `out`: the same values as
@@ -188,20 +219,26 @@ fn fit_neighbours(c: &Cloud, p: Vec3, radius: f32, quadric: bool, s: &mut SheetS
     s.all.fill(&s.nrm, &s.ws, 1);
     s.sub.fill(&s.nrm, &s.ws, sample);
     s.density.clear();
-    for a in (0..s.nbrs.len()).step_by(stride) {
-        s.sub.kernel(s.nrm[a], &mut s.kernel);
-        let d = lanes::sum(&s.kernel);
-        s.density.push((d * sample as f32, a as u32));
+    let mean = s.all.mean();
+    if s.all.within_cone(mean, NARROW_COS) {
+        // Every pair of normals is within 25° (`SAME_MODE_COS`): one mode, whichever start
+        // comes first, so the mean starts it and no density is needed.
+        s.density.push((total, mean));
+    } else {
+        for a in (0..s.nbrs.len()).step_by(stride) {
+            s.sub.kernel(s.nrm[a], &mut s.kernel);
+            let d = lanes::sum(&s.kernel);
+            s.density.push((d * sample as f32, s.nrm[a]));
+        }
+        s.density.sort_unstable_by(|x, y| y.0.total_cmp(&x.0));
     }
-    s.density.sort_unstable_by(|x, y| y.0.total_cmp(&x.0));
     let mut modes = [Vec3::ZERO; MAX_MODES];
     let mut found = 0;
     let min_weight = (MIN_SHARE * total).max(MIN_MODE_WEIGHT);
-    for &(d, a) in &s.density {
+    for &(d, start) in &s.density {
         if found == MAX_MODES || d < min_weight {
             break;
         }
-        let start = s.nrm[a as usize];
         if modes[..found].iter().any(|m| m.dot(start) > SAME_MODE_COS) {
             continue;
         }
@@ -779,6 +816,22 @@ mod tests {
                 assert_eq!(s.sheets.len(), 1, "at {p}: {:?}", s.sheets);
             }
         }
+    }
+
+    #[test]
+    fn a_narrow_cone_of_normals_is_one_mode_and_a_30_degree_edge_is_not() {
+        let tilt = |deg: f32| {
+            let r = deg.to_radians();
+            Vec3::new(r.sin(), 0.0, r.cos())
+        };
+        let mut n = Normals::default();
+        n.fill(&[tilt(-10.0), tilt(0.0), tilt(10.0)], &[1.0; 3], 1);
+        assert!(n.within_cone(n.mean(), NARROW_COS));
+        n.fill(&[tilt(-15.0), tilt(15.0)], &[1.0; 2], 1);
+        assert!(!n.within_cone(n.mean(), NARROW_COS));
+        // The query's own sample (weight 0) does not count.
+        n.fill(&[tilt(0.0), tilt(90.0)], &[1.0, 0.0], 1);
+        assert!(n.within_cone(n.mean(), NARROW_COS));
     }
 
     #[test]
