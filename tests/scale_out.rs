@@ -227,10 +227,16 @@ async fn an_api_only_replica_streams_and_cancels_a_job_another_replica_runs() {
     let worker = Replica::with_workers("worker", tmp.path(), &store, s3.env(), 1);
     ready(&api.url).await;
     ready(&worker.url).await;
+    // Six smoothings of 100,000 points run for seconds, so the cancel (seen at the worker's
+    // next heartbeat) lands mid-run: one of 30,000 points takes 0.4 s since stop 44, and it
+    // ended before the cancel did.
     let r = client()
-        .post(format!("{}/v1/jobs?pipeline=smooth", api.url))
+        .post(format!(
+            "{}/v1/jobs?pipeline=smooth,smooth,smooth,smooth,smooth,smooth",
+            api.url
+        ))
         .header("content-type", "application/ply")
-        .body(sphere(30_000))
+        .body(sphere(100_000))
         .send()
         .await
         .unwrap();
