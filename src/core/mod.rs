@@ -5,6 +5,7 @@ pub mod cloud;
 pub mod distance;
 pub mod kernel;
 pub mod lanes;
+pub mod linalg;
 pub mod mesh;
 pub mod mls;
 pub mod normals;

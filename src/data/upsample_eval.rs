@@ -7,6 +7,7 @@ use glam::Vec3;
 use rayon::prelude::*;
 use serde::Serialize;
 
+use crate::core::linalg::solve;
 use crate::core::mesh::{MeshIndex, TriMesh};
 use crate::core::spatial::KdTree;
 
@@ -190,32 +191,6 @@ fn jet(positions: &[Vec3], nb: &[u32], q: Vec3) -> Option<Vec3> {
     let h: f64 = x.iter().zip(&a).map(|(x, a)| x * a).sum();
     let d = (q - c) / scale;
     Some(c + (t * d.dot(t) + b * d.dot(b) + w * h as f32) * scale)
-}
-
-/// Gaussian elimination with partial pivoting; None when singular.
-fn solve<const N: usize>(mut m: [[f64; N]; N], mut y: [f64; N]) -> Option<[f64; N]> {
-    for col in 0..N {
-        let piv = (col..N).max_by(|&a, &b| m[a][col].abs().total_cmp(&m[b][col].abs()))?;
-        if m[piv][col].abs() < 1e-12 {
-            return None;
-        }
-        m.swap(col, piv);
-        y.swap(col, piv);
-        let pivot = m[col];
-        for r in col + 1..N {
-            let f = m[r][col] / pivot[col];
-            for (x, p) in m[r][col..].iter_mut().zip(&pivot[col..]) {
-                *x -= f * p;
-            }
-            y[r] -= f * y[col];
-        }
-    }
-    let mut x = [0f64; N];
-    for r in (0..N).rev() {
-        let s: f64 = (r + 1..N).map(|cc| m[r][cc] * x[cc]).sum();
-        x[r] = (y[r] - s) / m[r][r];
-    }
-    Some(x)
 }
 
 #[cfg(test)]

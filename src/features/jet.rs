@@ -4,6 +4,7 @@
 
 use glam::{Mat3, Vec2, Vec3, Vec4};
 
+use crate::core::linalg::solve;
 use crate::core::normals::sym_eigen;
 
 /// Scales the variance in the jet's shrink factor. Shrinking toward the plane trades the
@@ -390,32 +391,6 @@ pub(crate) fn plane_and_jet(
         });
         ((p + foot, n), jet)
     })
-}
-
-/// Solves the N×N system by Gaussian elimination with partial pivoting; `None` when singular.
-#[allow(clippy::needless_range_loop)]
-fn solve<const N: usize>(mut a: [[f64; N]; N], mut b: [f64; N]) -> Option<[f64; N]> {
-    for col in 0..N {
-        let piv = (col..N).max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs()))?;
-        if a[piv][col].abs() < 1e-12 {
-            return None;
-        }
-        a.swap(col, piv);
-        b.swap(col, piv);
-        for r in col + 1..N {
-            let f = a[r][col] / a[col][col];
-            for k in col..N {
-                a[r][k] -= f * a[col][k];
-            }
-            b[r] -= f * b[col];
-        }
-    }
-    let mut x = [0f64; N];
-    for r in (0..N).rev() {
-        let s: f64 = (r + 1..N).map(|k| a[r][k] * x[k]).sum();
-        x[r] = (b[r] - s) / a[r][r];
-    }
-    Some(x)
 }
 
 #[cfg(test)]
