@@ -109,9 +109,10 @@ pub enum Stage {
         /// Neighbourhood radius in δ, (0, 50].
         #[serde(default = "defaults::sharpness_radius")]
         radius: f32,
-        /// Recompute the field where it is at least 0.3 from each point's distance to the
-        /// crease of its two faces, across its own face (`crease_distance`); off by default.
-        #[serde(default)]
+        /// Recompute the field from each point's faces (`crease_distance`): its distance to
+        /// the crease of two faces across its own face, 0 where its neighbourhood is one face;
+        /// on by default, `false` for the network's output alone.
+        #[serde(default = "defaults::refine")]
         refine: bool,
     },
     /// Feature-aware smoothing with radius `radius`·δ; appends points placed on sharp edges
@@ -219,6 +220,10 @@ pub mod defaults {
     /// The default sharpness model.
     pub fn model() -> String {
         sharpness::DEFAULT_MODEL.to_string()
+    }
+    /// Sharpness: refine the field from the faces.
+    pub fn refine() -> bool {
+        sharpness::DEFAULT_REFINE
     }
     /// Sharpness: neighbourhood radius in δ.
     pub fn sharpness_radius() -> f32 {
@@ -495,11 +500,12 @@ impl Run {
             self.need(stage.name(), 8)?;
             self.ensure_normals(progress)?;
             if self.cloud.attribute("sharpness").is_none() {
-                self.sharpness(m, sharpness::DEFAULT_RADIUS, false, progress)?;
+                let refine = sharpness::DEFAULT_REFINE;
+                self.sharpness(m, sharpness::DEFAULT_RADIUS, refine, progress)?;
                 self.ran.stages.push(Stage::Sharpness {
                     model: m.to_string(),
                     radius: sharpness::DEFAULT_RADIUS,
-                    refine: false,
+                    refine,
                 });
             }
         }
@@ -567,11 +573,12 @@ impl Run {
                 self.need(stage.name(), upsample::MIN_POINTS)?;
                 self.ensure_normals(progress)?;
                 if *sharpness && self.cloud.attribute("sharpness").is_none() {
-                    self.sharpness(sharpness_model, sharpness::DEFAULT_RADIUS, false, progress)?;
+                    let refine = sharpness::DEFAULT_REFINE;
+                    self.sharpness(sharpness_model, sharpness::DEFAULT_RADIUS, refine, progress)?;
                     self.ran.stages.push(Stage::Sharpness {
                         model: sharpness_model.clone(),
                         radius: sharpness::DEFAULT_RADIUS,
-                        refine: false,
+                        refine,
                     });
                 }
                 let p = upsample::Params {

@@ -589,6 +589,33 @@ fn smooth_segment_and_edges_run_on_a_noisy_cube() {
         );
     }
 
+    // The default field is refined from the faces: 0 where a neighbourhood is one face;
+    // `--no-refine` (the last of the two flags wins) gives the network's output alone.
+    let (d, raw) = (f.p("default.ply"), f.p("raw.ply"));
+    ok(&["sharpness", &f.p("gt.ply"), "-o", &d]);
+    ok(&[
+        "sharpness",
+        &f.p("gt.ply"),
+        "-o",
+        &raw,
+        "--refine",
+        "--no-refine",
+    ]);
+    let (d, raw) = (read(&d), read(&raw));
+    let (sd, sr) = (
+        d.attribute_f32("sharpness").unwrap(),
+        raw.attribute_f32("sharpness").unwrap(),
+    );
+    let faces: Vec<usize> = (0..gt.len()).filter(|&i| gt[i] == 0.0).collect();
+    let zeros = |s: &[f32]| faces.iter().filter(|&&i| s[i] == 0.0).count();
+    assert!(
+        zeros(sd) > faces.len() / 2 && zeros(sr) < zeros(sd),
+        "face points at exactly 0: refined {}, network {}, of {}",
+        zeros(sd),
+        zeros(sr),
+        faces.len()
+    );
+
     // smooth: the input points first and in order, then the edge points (edge = 1).
     ok(&["smooth", &s, "-o", &f.p("smooth.ply")]);
     let out = read(&f.p("smooth.ply"));

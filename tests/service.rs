@@ -700,8 +700,14 @@ async fn new_stages_run_through_the_same_api() {
     );
     assert_eq!(ran["stages"][1]["stage"], "sharpness", "{j}");
     assert_eq!(ran["stages"][1]["radius"], 8.0, "{j}");
-    assert_eq!(ran["models"][0]["name"], "sharpness-hm-stn", "{j}");
-    assert_eq!(ran["models"][0]["sha256"], models[0]["sha256"], "{j}");
+    // The default model, refined from the faces.
+    assert_eq!(ran["models"][0]["name"], "sharpness-hm-cadgen-cut", "{j}");
+    assert_eq!(ran["stages"][1]["refine"], true, "{j}");
+    let listed = models
+        .as_array()
+        .and_then(|m| m.iter().find(|m| m["name"] == "sharpness-hm-cadgen-cut"))
+        .expect("the default model is listed");
+    assert_eq!(ran["models"][0]["sha256"], listed["sha256"], "{j}");
     let body = client()
         .get(format!("{}/v1/jobs/{id}/result", s.url))
         .send()

@@ -16,10 +16,14 @@ pub struct Args {
     /// Neighbourhood radius in δ.
     #[arg(long, default_value_t = defaults::sharpness_radius())]
     radius: f32,
-    /// Recompute the field near creases from each point's distance to the crease of its two
-    /// faces, across its own face (where the model gives at least 0.3).
-    #[arg(long)]
+    /// Refine the field from each point's faces (the default; kept so that older scripts run).
+    #[arg(long, overrides_with = "no_refine")]
     refine: bool,
+    /// The network's output alone: no refinement from the faces (by default each point's s
+    /// comes from its distance to the crease of its neighbourhood's two faces, and is 0 where
+    /// the neighbourhood is one face).
+    #[arg(long, overrides_with = "refine")]
+    no_refine: bool,
 }
 
 /// Runs the `sharpness` stage; the output adds `sharpness`.
@@ -27,7 +31,7 @@ pub fn run(a: Args, progress: &Progress) -> Result<(), CliError> {
     let stage = Stage::Sharpness {
         model: a.model,
         radius: a.radius,
-        refine: a.refine,
+        refine: !a.no_refine,
     };
     a.io.apply(stage, progress)
 }

@@ -14,8 +14,10 @@ use crate::features::jet::{self, Jet};
 use crate::features::sheets::{self, Sheet, SheetScratch};
 use crate::local::representation::Cloud;
 
-/// Field value at or above which a point's s is recomputed from its crease.
-pub const DEFAULT_GATE: f32 = 0.3;
+/// Field value at or above which a point's s is recomputed from its faces: every point. The
+/// cut model gives the 53° rims of the repo's half-pipe about 0.25, and the faces find them
+/// (docs/results.md, stop 45); a gate of 0.3 left them to the network.
+pub const DEFAULT_GATE: f32 = 0.0;
 /// Radius of the neighbourhood the faces are fitted in, in δ (about 110 points on a face).
 pub const RADIUS: f32 = 12.0;
 /// Faces meeting at more than 30° (this cosine) make a crease, as the ground truth counts.
@@ -269,20 +271,39 @@ impl Fit {
     }
 }
 
-/// The crease of point `i`'s two faces and its distance to it (input units); `None` when it
-/// has no crease or (with `wedge`) its samples do not fit a wedge there.
-fn distance(c: &Cloud, i: usize, wedge: bool, s: &mut SheetScratch) -> Option<CreaseLine> {
+/// What the faces of a point's neighbourhood say about it.
+enum Reading {
+    /// Two faces meet on a crease that fits the samples.
+    Crease(CreaseLine),
+    /// One face: the neighbourhood's normals form a single mode, so nothing sharp lies within
+    /// `RADIUS`.
+    Smooth,
+    /// Two faces without a crease that fits (a fillet, too few samples): the network decides.
+    Undecided,
+}
+
+/// The crease of point `i`'s two faces and its distance to it (input units). With `wedge`, a
+/// crease whose samples do not fit a wedge is undecided; with `split`, one mode of normals that
+/// blends two faces of a shallow edge is split into them (`SheetScratch::split_blend`).
+fn read(c: &Cloud, i: usize, wedge: bool, split: bool, s: &mut SheetScratch) -> Reading {
     let p = c.positions[i];
+    s.split_blend = split;
     sheets::fit(c, p, RADIUS * c.delta, false, s);
-    let (a, b) = edge_points::crease_of(s, p, c.delta, CREASE_COS)?.sheets();
-    let nbrs = s.neighbours();
-    let first = [face(c, nbrs, p, &a)?, face(c, nbrs, p, &b)?];
-    let fit = refit(c, nbrs, p, first)?;
-    (!wedge || fit.wedge_fits(c, nbrs)).then(|| CreaseLine {
-        distance: fit.along_face(p),
-        at: fit.x,
-        along: direction(&fit.faces),
-    })
+    if s.sheets.len() == 1 {
+        return Reading::Smooth;
+    }
+    let line = (|| {
+        let (a, b) = edge_points::crease_of(s, p, c.delta, CREASE_COS)?.sheets();
+        let nbrs = s.neighbours();
+        let first = [face(c, nbrs, p, &a)?, face(c, nbrs, p, &b)?];
+        let fit = refit(c, nbrs, p, first)?;
+        (!wedge || fit.wedge_fits(c, nbrs)).then(|| CreaseLine {
+            distance: fit.along_face(p),
+            at: fit.x,
+            along: direction(&fit.faces),
+        })
+    })();
+    line.map_or(Reading::Undecided, Reading::Crease)
 }
 
 /// A point's crease: its distance to it and the line the two faces meet on.
@@ -315,15 +336,19 @@ pub fn creases_at(
 ) -> Vec<Option<CreaseLine>> {
     progress.map_indexed(at.len(), "crease distance", |j| {
         thread_local!(static S: std::cell::RefCell<SheetScratch> = std::cell::RefCell::new(SheetScratch::default()));
-        S.with(|s| distance(c, at[j] as usize, wedge, &mut s.borrow_mut()))
+        S.with(|s| match read(c, at[j] as usize, wedge, false, &mut s.borrow_mut()) {
+            Reading::Crease(line) => Some(line),
+            Reading::Smooth | Reading::Undecided => None,
+        })
     })
 }
 
-/// `field` (one value per point of `c`) with every value at or above `gate` replaced by
-/// max(0, 1 − d/4δ), d the point's distance to the crease of its two faces and δ the
-/// tangential one ([`spatial::tangential_delta`]: noise along the normals does not change the
-/// surface's sampling); values below the gate, and points without a crease that fits, keep
-/// the network's value.
+/// `field` (one value per point of `c`) with every value at or above `gate` replaced from the
+/// point's faces: max(0, 1 − d/4δ) where two faces meet on a crease that fits, d the point's
+/// distance to it across its own face and δ the tangential one
+/// ([`spatial::tangential_delta`]: noise along the normals does not change the surface's
+/// sampling); 0 where the neighbourhood is one face (its normals one mode, a blend of two
+/// split first); the network's value where two faces make no crease that fits.
 pub fn refine(c: &Cloud, field: &[f32], gate: f32, progress: &Progress) -> Vec<f32> {
     let four_delta = 4.0 * spatial::tangential_delta(c.positions, c.normals, c.tree);
     progress.map_indexed(field.len(), "crease distance", |i| {
@@ -332,9 +357,10 @@ pub fn refine(c: &Cloud, field: &[f32], gate: f32, progress: &Progress) -> Vec<f
         if v < gate {
             return v;
         }
-        S.with(|s| {
-            distance(c, i, true, &mut s.borrow_mut())
-                .map_or(v, |cr| (1.0 - cr.distance / four_delta).max(0.0))
+        S.with(|s| match read(c, i, true, true, &mut s.borrow_mut()) {
+            Reading::Crease(line) => (1.0 - line.distance / four_delta).max(0.0),
+            Reading::Smooth => 0.0,
+            Reading::Undecided => v,
         })
     })
 }
@@ -409,13 +435,13 @@ mod tests {
     }
 
     #[test]
-    fn on_a_plane_and_on_a_fillet_the_field_is_left_to_the_network() {
+    fn on_a_plane_the_field_is_zero_and_on_a_fillet_it_is_left_to_the_network() {
         let mesh_plane: Vec<Vec3> = ridge(0.02, 0.0)
             .into_iter()
             .filter(|q| q.z == 0.0)
             .collect();
         let (s, _) = refined(&mesh_plane);
-        assert!(s.iter().all(|&v| v == 0.5), "a plane has no crease");
+        assert!(s.iter().all(|&v| v == 0.0), "a plane is one face");
         // A fillet of radius about 2δ: the faces' planes meet on a virtual crease, but the
         // samples there stand off both, so the network's value stays.
         let pos = ridge(0.02, 0.04);
@@ -425,12 +451,63 @@ mod tests {
             "fillet radius {} δ",
             0.04 / d
         );
-        let moved = s.iter().filter(|&&v| v != 0.5).count();
+        // Away from the fillet the neighbourhood is one face (0); a point that took a crease
+        // has any other value.
+        let moved = s.iter().filter(|&&v| v != 0.5 && v != 0.0).count();
         assert!(
             (moved as f32) < 0.02 * s.len() as f32,
             "{moved} of {} points took a crease on a fillet",
             s.len()
         );
+        let kept = pos
+            .iter()
+            .zip(&s)
+            .filter(|(q, &v)| v == 0.5 && (q.x + 0.04).max(0.0).hypot((q.z + 0.04).max(0.0)) < 0.1)
+            .count();
+        assert!(
+            kept > 100,
+            "only {kept} points near the fillet kept the network's value"
+        );
+    }
+
+    #[test]
+    fn regression_the_half_pipe_s_53_degree_rims_are_found_though_their_normals_blend() {
+        // With about 90 neighbours in 12δ, the PCA normals of a rim blend the plane's and the
+        // groove's: the densest mode lay between them, one face, and no rim point had a crease
+        // (recall 0.16 from a field of zeros read everywhere; 0.82 with the blend split).
+        use crate::data::synth::{self, Shape};
+        let (mut cloud, features) = synth::sample_shape(Shape::HalfPipe, 20_000, 1);
+        synth::attach_ground_truth(&mut cloud, &features, false);
+        let gt = cloud
+            .attribute_f32("sharpness_gt")
+            .expect("ground truth")
+            .to_vec();
+        let pos = &cloud.positions;
+        let tree = KdTree::new(pos);
+        let nrm = normals::compute(pos, &tree, normals::DEFAULT_K, &Progress::hidden());
+        let c = Cloud {
+            positions: pos,
+            normals: &nrm,
+            tree: &tree,
+            delta: delta(pos, &tree),
+        };
+        let s = refine(&c, &vec![0.0; pos.len()], DEFAULT_GATE, &Progress::hidden());
+        let sharp: Vec<bool> = gt.iter().map(|&g| g >= 0.75).collect();
+        let found = s
+            .iter()
+            .zip(&sharp)
+            .filter(|(&v, &t)| t && v >= 0.75)
+            .count();
+        let false_pos = s
+            .iter()
+            .zip(&sharp)
+            .filter(|(&v, &t)| !t && v >= 0.75)
+            .count();
+        let n = sharp.iter().filter(|&&t| t).count();
+        let recall = found as f32 / n as f32;
+        let fpr = false_pos as f32 / (pos.len() - n) as f32;
+        assert!(recall > 0.7, "recall {recall} over {n} rim points");
+        assert!(fpr < 0.005, "false-positive rate {fpr}");
     }
 
     /// The ridge with noise of `sigma` along the faces' normals, and its clean samples.

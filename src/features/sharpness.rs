@@ -8,8 +8,12 @@ use crate::core::progress::Progress;
 use crate::features::infer::{InferError, Model};
 use crate::local::representation::{self, Cloud, Spec};
 
-/// The default model.
-pub const DEFAULT_MODEL: &str = "sharpness-hm-stn";
+/// The default model: the generated-parts CNN on 32×32 heightmaps, best on the generated test
+/// split with its field refined (docs/results.md, stop 45).
+pub const DEFAULT_MODEL: &str = "sharpness-hm-cadgen-cut";
+/// Whether the field is refined from the faces of each neighbourhood by default
+/// (`crease_distance::refine`).
+pub const DEFAULT_REFINE: bool = true;
 /// Default neighbourhood radius, in δ of the input.
 pub const DEFAULT_RADIUS: f32 = 8.0;
 /// Points per inference batch.
@@ -75,7 +79,7 @@ mod tests {
     use crate::features::infer;
     use glam::Vec3;
 
-    fn field(positions: &[Vec3], model: &str) -> Vec<f32> {
+    fn field(positions: &[Vec3], model: &str, refine: bool) -> Vec<f32> {
         let tree = KdTree::new(positions);
         let nrm = normals::compute(positions, &tree, normals::DEFAULT_K, &Progress::hidden());
         let c = Cloud {
@@ -85,13 +89,23 @@ mod tests {
             delta: delta(positions, &tree),
         };
         let m = infer::cached(model).unwrap();
-        compute(&c, &m, DEFAULT_RADIUS, &Progress::hidden()).unwrap()
+        let s = compute(&c, &m, DEFAULT_RADIUS, &Progress::hidden()).unwrap();
+        if refine {
+            crate::features::crease_distance::refine(
+                &c,
+                &s,
+                crate::features::crease_distance::DEFAULT_GATE,
+                &Progress::hidden(),
+            )
+        } else {
+            s
+        }
     }
 
     /// Largest sharpness on a sphere and inside a plane patch.
-    fn flat_maxima(model: &str) -> (f32, f32) {
+    fn flat_maxima(model: &str, refine: bool) -> (f32, f32) {
         let sphere = sample_uniform(&shapes::icosphere(1.0, 5), 20_000, 1).positions;
-        let s = field(&sphere, model);
+        let s = field(&sphere, model, refine);
         let on_sphere = s.iter().copied().fold(0.0, f32::max);
         // A plane patch: its open border is not a feature either, but a border looks like
         // half a neighbourhood; the inside (beyond one radius of the border) must be flat.
@@ -106,7 +120,7 @@ mod tests {
                 )
             })
             .collect();
-        let s = field(&plane, model);
+        let s = field(&plane, model, refine);
         let d = delta(&plane, &KdTree::new(&plane));
         let inner = (1.0 - (DEFAULT_RADIUS + 1.0) * d).max(0.0);
         let in_plane = plane
@@ -119,18 +133,28 @@ mod tests {
     }
 
     #[test]
-    fn the_l1_generated_parts_model_keeps_a_sphere_and_the_inside_of_a_plane_below_0_1() {
-        let (sphere, plane) = flat_maxima("sharpness-hm-cadgen");
+    fn the_default_field_keeps_a_sphere_and_the_inside_of_a_plane_below_0_1() {
+        // The cut model alone reaches 0.34 inside the plane (a uniform sample has clumps and
+        // voids); refined, a neighbourhood that is one face gets 0.
+        let (sphere, plane) = flat_maxima(DEFAULT_MODEL, DEFAULT_REFINE);
         assert!(sphere < 0.1, "sphere: max sharpness {sphere}");
         assert!(plane < 0.1, "plane: max sharpness {plane} inside");
-        // The others do not yet (the default: 0.22 on the sphere when this was written).
+    }
+
+    #[test]
+    fn the_l1_generated_parts_model_keeps_a_sphere_and_the_inside_of_a_plane_below_0_1() {
+        let (sphere, plane) = flat_maxima("sharpness-hm-cadgen", false);
+        assert!(sphere < 0.1, "sphere: max sharpness {sphere}");
+        assert!(plane < 0.1, "plane: max sharpness {plane} inside");
+        // The others do not alone (`sharpness-hm-stn`: 0.22 on the sphere when this was
+        // written; the cut model 0.34 inside the plane).
         for model in [
-            DEFAULT_MODEL,
+            "sharpness-hm-stn",
             "sharpness-hm-cadgen-mse",
             "sharpness-hm-cadgen-flip",
             "sharpness-hm-cadgen-cut",
         ] {
-            let (sphere, plane) = flat_maxima(model);
+            let (sphere, plane) = flat_maxima(model, false);
             eprintln!("{model}: sphere {sphere}, plane {plane}");
         }
     }

@@ -101,6 +101,9 @@ pub struct SheetScratch {
 
     /// `side[a][b]`: the side (±1) of sheet b's tangent plane that sheet a's own points lie on.
     pub side: [[f32; MAX_SHEETS]; MAX_SHEETS],
+    /// Whether a lone mode between two clusters of normals is split into them ([`split_blend`]);
+    /// off for the smoothing passes.
+    pub split_blend: bool,
 }
 
 /// Angular kernel of the modes: exp(−(1 − cos θ)/β²) ≈ exp(−θ²/(2β²)).
@@ -270,6 +273,13 @@ fn fit_neighbours(c: &Cloud, p: Vec3, radius: f32, quadric: bool, s: &mut SheetS
         modes[found] = m;
         found += 1;
     }
+    // One density entry: the narrow cone, a single face.
+    if found == 1 && s.split_blend && s.density.len() > 1 {
+        if let Some(pair) = split_blend(&s.all, modes[0], min_weight) {
+            modes[..2].copy_from_slice(&pair);
+            found = 2;
+        }
+    }
     let modes = &modes[..found];
     for (mi, &m) in modes.iter().enumerate() {
         let k = s.sheets.len();
@@ -357,6 +367,55 @@ fn fit_neighbours(c: &Cloud, p: Vec3, radius: f32, quadric: bool, s: &mut SheetS
         }
     }
 }
+
+/// Normals of a shallow edge (30–60°) blend across it (PCA normals average both faces within
+/// their k nearest), and the blend fills the angle between the two faces' normals, so that the
+/// densest start lies between them and its mode holds both faces (each within `SAME_MODE_COS`).
+/// `m`'s normals split in two by angular 2-means, started from the normal farthest from `m`
+/// and the one farthest from that: the two means replace `m` when they lie more than
+/// `BLEND_MIN_COS` apart and each holds `min_weight`. A curved face may split too; the crease
+/// its halves make is then the wedge test's to reject (`crease_distance`). A valley test (the
+/// density between the two under 0.7 of theirs) rejected the half-pipe's rims as well, whose
+/// blend fills the gap (docs/results.md, stop 45).
+fn split_blend(n: &Normals, m: Vec3, min_weight: f32) -> Option<[Vec3; 2]> {
+    let farthest = |from: Vec3| {
+        let mut best = (f32::INFINITY, from);
+        for (((&x, &y), &z), &w) in n.x.iter().zip(&n.y).zip(&n.z).zip(&n.w) {
+            let c = from.dot(Vec3::new(x, y, z));
+            if w > 0.0 && c < best.0 {
+                best = (c, Vec3::new(x, y, z));
+            }
+        }
+        best.1
+    };
+    let b0 = farthest(m);
+    let mut c = [farthest(b0), b0];
+    if c[0].dot(c[1]) > BLEND_MIN_COS {
+        return None;
+    }
+    let mut weight = [0.0f32; 2];
+    for _ in 0..BLEND_ROUNDS {
+        let mut sum = [Vec3::ZERO; 2];
+        weight = [0.0; 2];
+        for (((&x, &y), &z), &w) in n.x.iter().zip(&n.y).zip(&n.z).zip(&n.w) {
+            let v = Vec3::new(x, y, z);
+            let k = usize::from(c[1].dot(v) > c[0].dot(v));
+            sum[k] += w * v;
+            weight[k] += w;
+        }
+        for k in 0..2 {
+            c[k] = sum[k].normalize_or(c[k]);
+        }
+    }
+    (c[0].dot(c[1]) < BLEND_MIN_COS && weight[0] >= min_weight && weight[1] >= min_weight)
+        .then_some(c)
+}
+
+/// The two halves of a split mode must lie more than 30° apart (this cosine), as a crease.
+const BLEND_MIN_COS: f32 = 0.866;
+
+/// Rounds of the 2-means split.
+const BLEND_ROUNDS: usize = 4;
 
 /// Where `p` goes: the nearest point of the piecewise surface the sheets make, each sheet
 /// kept on its own side of the others (the half-faces of a convex or a concave edge), with
@@ -832,6 +891,35 @@ mod tests {
         // The query's own sample (weight 0) does not count.
         n.fill(&[tilt(0.0), tilt(90.0)], &[1.0, 0.0], 1);
         assert!(n.within_cone(n.mean(), NARROW_COS));
+    }
+
+    #[test]
+    fn a_blended_mode_between_two_faces_splits_and_a_narrow_spread_does_not() {
+        let tilt = |deg: f32| {
+            let r = deg.to_radians();
+            Vec3::new(r.sin(), 0.0, r.cos())
+        };
+        // A 50° edge as PCA normals see it: each face's normals, and a blend filling the angle
+        // between (the mean of all lies at 25°, within 25° of either face).
+        let mut nrm: Vec<Vec3> = Vec::new();
+        nrm.extend((0..30).map(|i| tilt(-2.0 + (i % 5) as f32)));
+        nrm.extend((0..30).map(|i| tilt(48.0 + (i % 5) as f32)));
+        nrm.extend((0..20).map(|i| tilt(5.0 + 2.0 * i as f32)));
+        let mut n = Normals::default();
+        n.fill(&nrm, &vec![1.0; nrm.len()], 1);
+        let [a, b] = split_blend(&n, tilt(25.0), 4.0).expect("two faces");
+        let (lo, hi) = if a.x < b.x { (a, b) } else { (b, a) };
+        let deg = |v: Vec3| v.x.atan2(v.z).to_degrees();
+        assert!(deg(lo) < 10.0 && deg(hi) > 40.0, "{} {}", deg(lo), deg(hi));
+        // Normals within 30° of each other stay one mode.
+        let narrow: Vec<Vec3> = (0..40).map(|i| tilt(-14.0 + 0.7 * i as f32)).collect();
+        n.fill(&narrow, &vec![1.0; narrow.len()], 1);
+        assert!(split_blend(&n, tilt(0.0), 4.0).is_none());
+        // A side too light for a mode does not split off.
+        let mut lone = nrm[..30].to_vec();
+        lone.extend([tilt(50.0), tilt(51.0)]);
+        n.fill(&lone, &vec![1.0; lone.len()], 1);
+        assert!(split_blend(&n, tilt(3.0), 4.0).is_none());
     }
 
     #[test]

@@ -545,9 +545,9 @@ pub fn interpolate(tree: &KdTree, field: &[f32], queries: &[Vec3]) -> Vec<f32> {
 
 /// Margin of the refinement band beyond the field's own reach, in δ of the input.
 pub const BAND_MARGIN: f32 = 2.0;
-/// Carried field below which a point is left out of the band
-/// ([`crease_distance::DEFAULT_GATE`]: where the network puts no edge near).
-pub const BAND_GATE: f32 = crease_distance::DEFAULT_GATE;
+/// Carried field below which a point is left out of the band (where the network puts no edge
+/// near; the gate `crease_distance::refine` had before it read every point).
+pub const BAND_GATE: f32 = 0.3;
 /// Nearest points searched for a fitted crease by a band point without its own.
 const CREASE_NEIGHBOURS: usize = 16;
 
