@@ -35,7 +35,7 @@ demo: build $(VENV)/.tools
 	@echo "  torus_noisy.bin      the same points without normals (.bin xyz)"
 	@echo "  torus_normals.ply    oriented PCA normals recomputed from the bare points"
 	@echo "  cubes_noisy.ply      union of four cubes, noise 1.5 delta, exact sharpness_gt"
-	@echo "  cubes_sharpness.ply  the CNN's sharpness field next to sharpness_gt"
+	@echo "  cubes_sharpness.ply  the sharpness field (CNN, refined from the faces) next to sharpness_gt"
 	@echo "  cubes_sharpness.png  a picture of that field (crease render)"
 
 test: deploy-check
