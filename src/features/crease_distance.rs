@@ -6,6 +6,7 @@
 //! (docs/results.md, "Crease distance").
 
 use glam::Vec3;
+use rayon::prelude::*;
 
 use crate::core::progress::Progress;
 use crate::core::spatial;
@@ -157,6 +158,43 @@ fn members<'a>(
         .map(|q| (q, Vec3::ZERO, 1.0))
 }
 
+/// A point's two faces, their crease point and their noise: what its distance is read from.
+#[derive(Clone, Copy)]
+struct Crossing {
+    faces: [Face; 2],
+    x: Vec3,
+    sigma: f32,
+}
+
+impl Crossing {
+    /// The distance of `p` to the crease across the face it lies on: noise moves a point along
+    /// its face's normal, so its offset from its own face is the noise and its coordinate
+    /// across the face is its distance to the edge. Where `p` lies on the side of both faces,
+    /// the mean of the two coordinates weighted by how likely each offset is under the noise;
+    /// on one side, that face's; on neither, the distance to the crease point.
+    fn along_face(&self, p: Vec3) -> f32 {
+        let (x, t) = (self.x, direction(&self.faces));
+        let (a, b) = (self.faces[0].coords(p, x, t), self.faces[1].coords(p, x, t));
+        match (a.0 >= 0.0, b.0 >= 0.0) {
+            (true, true) => {
+                let z = (a.1 * a.1 - b.1 * b.1) / (2.0 * self.sigma * self.sigma);
+                // On clean input σ is tiny and the nearer face takes all the weight.
+                let wa = if z.is_finite() {
+                    1.0 / (1.0 + z.clamp(-60.0, 60.0).exp())
+                } else if a.1 <= b.1 {
+                    1.0
+                } else {
+                    0.0
+                };
+                wa * a.0 + (1.0 - wa) * b.0
+            }
+            (true, false) => a.0,
+            (false, true) => b.0,
+            (false, false) => x.distance(p),
+        }
+    }
+}
+
 /// The two faces of a point's crease, refit on their samples' positions.
 struct Fit {
     /// The faces' tangent planes at the crease point.
@@ -243,30 +281,12 @@ impl Fit {
         n_near == 0 || near / (n_near as f32) < noise + WEDGE_TOLERANCE * c.delta
     }
 
-    /// The distance of `p` to the crease across the face it lies on: noise moves a point along
-    /// its face's normal, so its offset from its own face is the noise and its coordinate
-    /// across the face is its distance to the edge. Where `p` lies on the side of both faces,
-    /// the mean of the two coordinates weighted by how likely each offset is under the noise;
-    /// on one side, that face's; on neither, the distance to the crease point.
-    fn along_face(&self, p: Vec3) -> f32 {
-        let (x, t) = (self.x, direction(&self.faces));
-        let (a, b) = (self.faces[0].coords(p, x, t), self.faces[1].coords(p, x, t));
-        match (a.0 >= 0.0, b.0 >= 0.0) {
-            (true, true) => {
-                let z = (a.1 * a.1 - b.1 * b.1) / (2.0 * self.sigma * self.sigma);
-                // On clean input σ is tiny and the nearer face takes all the weight.
-                let wa = if z.is_finite() {
-                    1.0 / (1.0 + z.clamp(-60.0, 60.0).exp())
-                } else if a.1 <= b.1 {
-                    1.0
-                } else {
-                    0.0
-                };
-                wa * a.0 + (1.0 - wa) * b.0
-            }
-            (true, false) => a.0,
-            (false, true) => b.0,
-            (false, false) => x.distance(p),
+    /// The faces, crease point and noise of the fit.
+    fn crossing(&self) -> Crossing {
+        Crossing {
+            faces: self.faces,
+            x: self.x,
+            sigma: self.sigma,
         }
     }
 }
@@ -274,7 +294,7 @@ impl Fit {
 /// What the faces of a point's neighbourhood say about it.
 enum Reading {
     /// Two faces meet on a crease that fits the samples.
-    Crease(CreaseLine),
+    Crease(CreaseLine, Crossing),
     /// One face: the neighbourhood's normals form a single mode, so nothing sharp lies within
     /// `RADIUS`.
     Smooth,
@@ -297,13 +317,18 @@ fn read(c: &Cloud, i: usize, wedge: bool, split: bool, s: &mut SheetScratch) -> 
         let nbrs = s.neighbours();
         let first = [face(c, nbrs, p, &a)?, face(c, nbrs, p, &b)?];
         let fit = refit(c, nbrs, p, first)?;
-        (!wedge || fit.wedge_fits(c, nbrs)).then(|| CreaseLine {
-            distance: fit.along_face(p),
-            at: fit.x,
-            along: direction(&fit.faces),
+        (!wedge || fit.wedge_fits(c, nbrs)).then(|| {
+            (
+                CreaseLine {
+                    distance: fit.crossing().along_face(p),
+                    at: fit.x,
+                    along: direction(&fit.faces),
+                },
+                fit.crossing(),
+            )
         })
     })();
-    line.map_or(Reading::Undecided, Reading::Crease)
+    line.map_or(Reading::Undecided, |(l, f)| Reading::Crease(l, f))
 }
 
 /// A point's crease: its distance to it and the line the two faces meet on.
@@ -337,7 +362,7 @@ pub fn creases_at(
     progress.map_indexed(at.len(), "crease distance", |j| {
         thread_local!(static S: std::cell::RefCell<SheetScratch> = std::cell::RefCell::new(SheetScratch::default()));
         S.with(|s| match read(c, at[j] as usize, wedge, false, &mut s.borrow_mut()) {
-            Reading::Crease(line) => Some(line),
+            Reading::Crease(line, _) => Some(line),
             Reading::Smooth | Reading::Undecided => None,
         })
     })
@@ -348,22 +373,76 @@ pub fn creases_at(
 /// distance to it across its own face and δ the tangential one
 /// ([`spatial::tangential_delta`]: noise along the normals does not change the surface's
 /// sampling); 0 where the neighbourhood is one face (its normals one mode, a blend of two
-/// split first); the network's value where two faces make no crease that fits.
+/// split first); the network's value where two faces make no crease that fits. Where the faces
+/// show noise, the crease point is pooled along the edge ([`pooled`]).
 pub fn refine(c: &Cloud, field: &[f32], gate: f32, progress: &Progress) -> Vec<f32> {
     let four_delta = 4.0 * spatial::tangential_delta(c.positions, c.normals, c.tree);
-    progress.map_indexed(field.len(), "crease distance", |i| {
+    let readings = progress.map_indexed(field.len(), "crease distance", |i| {
         thread_local!(static S: std::cell::RefCell<SheetScratch> = std::cell::RefCell::new(SheetScratch::default()));
-        let v = field[i];
-        if v < gate {
-            return v;
-        }
-        S.with(|s| match read(c, i, true, true, &mut s.borrow_mut()) {
-            Reading::Crease(line) => (1.0 - line.distance / four_delta).max(0.0),
-            Reading::Smooth => 0.0,
-            Reading::Undecided => v,
+        (field[i] >= gate).then(|| S.with(|s| read(c, i, true, true, &mut s.borrow_mut())))
+    });
+    (0..field.len())
+        .into_par_iter()
+        .map_init(Vec::new, |nbrs, i| match &readings[i] {
+            None | Some(Reading::Undecided) => field[i],
+            Some(Reading::Smooth) => 0.0,
+            Some(Reading::Crease(line, own)) => {
+                let d = if own.sigma >= POOL_NOISE * c.delta {
+                    pooled(c, &readings, i, own, nbrs)
+                } else {
+                    line.distance
+                };
+                (1.0 - d / four_delta).max(0.0)
+            }
         })
-    })
+        .collect()
 }
+
+/// Point `i`'s distance across its face to the mean of the crease points of its neighbours
+/// within `POOL_RADIUS` on the same crease (lines within `POOL_COS` of parallel, crease points
+/// within `POOL_OFFSET` of its line), each moved along the line to `i`'s cross-section: at
+/// noise one point's faces place the crease to most of a δ, and its neighbours' faces along
+/// the edge are fitted to other samples.
+fn pooled(
+    c: &Cloud,
+    readings: &[Option<Reading>],
+    i: usize,
+    own: &Crossing,
+    nbrs: &mut Vec<u32>,
+) -> f32 {
+    let t = direction(&own.faces);
+    c.tree
+        .within_into(c.positions[i], POOL_RADIUS * c.delta, nbrs);
+    let (mut sum, mut n) = (Vec3::ZERO, 0usize);
+    for &j in nbrs.iter() {
+        if let Some(Reading::Crease(_, other)) = &readings[j as usize] {
+            let v = other.x - own.x;
+            let off = v - t * v.dot(t);
+            if direction(&other.faces).dot(t).abs() > POOL_COS
+                && off.length() < POOL_OFFSET * c.delta
+            {
+                sum += off;
+                n += 1;
+            }
+        }
+    }
+    let mut mean = *own;
+    if n > 0 {
+        mean.x += sum / n as f32;
+    }
+    mean.along_face(c.positions[i])
+}
+
+/// Neighbours within this, in δ, pool their crease points (val: at 1.5δ, recall 0.486 →
+/// 0.514 at 6δ and 0.515 at 10δ, where clean recall fell by 0.006; docs/results.md, stop 45).
+const POOL_RADIUS: f32 = 6.0;
+/// Their crease lines within 10° of parallel (cosine).
+const POOL_COS: f32 = 0.985;
+/// Their crease points within this of the point's line, in δ.
+const POOL_OFFSET: f32 = 1.5;
+/// Crease points are pooled where the faces' noise is at least this, in δ: clean, one point's
+/// faces place the crease well, and pooling cost corners a little.
+const POOL_NOISE: f32 = 0.3;
 
 #[cfg(test)]
 mod tests {
@@ -554,5 +633,44 @@ mod tests {
         assert!(sharp > 150 && far > 300, "{sharp} {far}");
         assert!(recall > 0.5, "recall {recall} of the points within 1δ");
         assert!(fpr < 0.05, "{fpr} of the points 2–4δ away read as sharp");
+    }
+
+    #[test]
+    fn at_noise_crease_points_pooled_along_the_edge_find_more_of_it() {
+        let h = 0.01;
+        let d_clean = {
+            let clean = ridge(h, 0.0);
+            delta(&clean, &KdTree::new(&clean))
+        };
+        let (clean, noisy) = noisy_ridge(h, 1.5 * d_clean, 5);
+        let tree = KdTree::new(&noisy);
+        let nrm = normals::compute(&noisy, &tree, normals::DEFAULT_K, &Progress::hidden());
+        let c = Cloud {
+            positions: &noisy,
+            normals: &nrm,
+            tree: &tree,
+            delta: delta(&noisy, &tree),
+        };
+        let pooled = refine(&c, &vec![0.5; noisy.len()], 0.0, &Progress::hidden());
+        // Each point's own crease, as before pooling.
+        let all: Vec<u32> = (0..noisy.len() as u32).collect();
+        let four_delta = 4.0 * spatial::tangential_delta(&noisy, &nrm, &tree);
+        let own: Vec<f32> = creases_at(&c, &all, true, &Progress::hidden())
+            .iter()
+            .zip(&pooled)
+            .map(|(l, &p)| l.map_or(p, |l| (1.0 - l.distance / four_delta).max(0.0)))
+            .collect();
+        let recall = |s: &[f32]| {
+            let (mut sharp, mut found) = (0, 0);
+            for (q, v) in clean.iter().zip(s) {
+                if q.y.abs() < 0.6 && (q.x * q.x + q.z * q.z).sqrt() < d_clean {
+                    sharp += 1;
+                    found += (*v >= 0.75) as usize;
+                }
+            }
+            found as f32 / sharp as f32
+        };
+        let (a, b) = (recall(&own), recall(&pooled));
+        assert!(b > a + 0.02, "recall within 1δ: own crease {a}, pooled {b}");
     }
 }
