@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Speed of `crease sharpness` on 100,000 points, each model in turn in one run on this machine:
 # `eval/sharpness_speed.sh [POINTS] [MODEL[+refine] ...]` (defaults 100000 and every model in
-# models/manifest.json; `+refine` adds `--refine`). The cloud is area-uniform samples of the shipped cad_block mesh with
+# models/manifest.json; MODEL alone is the network's field, `--no-refine`; `+refine` is the
+# default field's refinement). The cloud is area-uniform samples of the shipped cad_block mesh with
 # noise 1.5δ, without normals, so each run includes the PCA normals it needs; one JSON line per
 # model with the wall-clock seconds of the whole command (read, normals, field, write).
 set -euo pipefail
@@ -20,7 +21,7 @@ if [ ${#MODELS[@]} -eq 0 ]; then
 fi
 for m in "${MODELS[@]}"; do
   t0=$(date +%s%N)
-  extra=(); name="$m"
+  extra=(--no-refine); name="$m"
   if [[ "$m" == *+refine ]]; then name="${m%+refine}"; extra=(--refine); fi
   $BIN -q sharpness "$T/in.bin" -o "$T/out.ply" --model "$name" "${extra[@]}"
   t1=$(date +%s%N)
