@@ -1,9 +1,10 @@
-//! The sharpness field near creases, from geometry. Where the network puts an edge near a
-//! point, the two faces of its neighbourhood (its sheets, refit on the positions of their
-//! samples) meet on a crease; the point's distance d to it across its own face gives
-//! s = max(0, 1 − d/4δ). The network tells edges from fillets and noise, and the faces place
-//! the edge to a fraction of δ, where the network's own estimate of d spreads by about a δ
-//! (docs/results.md, "Crease distance").
+//! The sharpness field from geometry. Where the two faces of a point's neighbourhood (its
+//! sheets, refit on the positions of their samples) meet on a crease, the point's distance d
+//! to it across its own face gives s = max(0, 1 − d/4δ); where the neighbourhood is one face,
+//! s = 0; where two faces make no crease that fits (a fillet), the network's value stays. The
+//! network tells edges from fillets and noise, and the faces place the edge to a fraction of
+//! δ, where the network's own estimate of d spreads by about a δ (docs/results.md, "Crease
+//! distance" and stop 45).
 
 use glam::Vec3;
 use rayon::prelude::*;
