@@ -168,6 +168,15 @@ struct Crossing {
 }
 
 impl Crossing {
+    /// The crease line, with `p`'s distance to it across its face.
+    fn line(&self, p: Vec3) -> CreaseLine {
+        CreaseLine {
+            distance: self.along_face(p),
+            at: self.x,
+            along: direction(&self.faces),
+        }
+    }
+
     /// The distance of `p` to the crease across the face it lies on: noise moves a point along
     /// its face's normal, so its offset from its own face is the noise and its coordinate
     /// across the face is its distance to the edge. Where `p` lies on the side of both faces,
@@ -295,7 +304,7 @@ impl Fit {
 /// What the faces of a point's neighbourhood say about it.
 enum Reading {
     /// Two faces meet on a crease that fits the samples.
-    Crease(CreaseLine, Crossing),
+    Crease(Crossing),
     /// One face: the neighbourhood's normals form a single mode, so nothing sharp lies within
     /// `RADIUS`.
     Smooth,
@@ -318,18 +327,9 @@ fn read(c: &Cloud, i: usize, wedge: bool, split: bool, s: &mut SheetScratch) -> 
         let nbrs = s.neighbours();
         let first = [face(c, nbrs, p, &a)?, face(c, nbrs, p, &b)?];
         let fit = refit(c, nbrs, p, first)?;
-        (!wedge || fit.wedge_fits(c, nbrs)).then(|| {
-            (
-                CreaseLine {
-                    distance: fit.crossing().along_face(p),
-                    at: fit.x,
-                    along: direction(&fit.faces),
-                },
-                fit.crossing(),
-            )
-        })
+        (!wedge || fit.wedge_fits(c, nbrs)).then(|| fit.crossing())
     })();
-    line.map_or(Reading::Undecided, |(l, f)| Reading::Crease(l, f))
+    line.map_or(Reading::Undecided, Reading::Crease)
 }
 
 /// A point's crease: its distance to it and the line the two faces meet on.
@@ -362,8 +362,9 @@ pub fn creases_at(
 ) -> Vec<Option<CreaseLine>> {
     progress.map_indexed(at.len(), "crease distance", |j| {
         thread_local!(static S: std::cell::RefCell<SheetScratch> = std::cell::RefCell::new(SheetScratch::default()));
-        S.with(|s| match read(c, at[j] as usize, wedge, false, &mut s.borrow_mut()) {
-            Reading::Crease(line, _) => Some(line),
+        let i = at[j] as usize;
+        S.with(|s| match read(c, i, wedge, false, &mut s.borrow_mut()) {
+            Reading::Crease(crossing) => Some(crossing.line(c.positions[i])),
             Reading::Smooth | Reading::Undecided => None,
         })
     })
@@ -387,11 +388,11 @@ pub fn refine(c: &Cloud, field: &[f32], gate: f32, progress: &Progress) -> Vec<f
         .map_init(Vec::new, |nbrs, i| match &readings[i] {
             None | Some(Reading::Undecided) => field[i],
             Some(Reading::Smooth) => 0.0,
-            Some(Reading::Crease(line, own)) => {
+            Some(Reading::Crease(own)) => {
                 let d = if own.sigma >= POOL_NOISE * c.delta {
                     pooled(c, &readings, i, own, nbrs)
                 } else {
-                    line.distance
+                    own.along_face(c.positions[i])
                 };
                 (1.0 - d / four_delta).max(0.0)
             }
@@ -416,7 +417,7 @@ fn pooled(
         .within_into(c.positions[i], POOL_RADIUS * c.delta, nbrs);
     let (mut sum, mut n) = (Vec3::ZERO, 0usize);
     for &j in nbrs.iter() {
-        if let Some(Reading::Crease(_, other)) = &readings[j as usize] {
+        if let Some(Reading::Crease(other)) = &readings[j as usize] {
             let v = other.x - own.x;
             let off = v - t * v.dot(t);
             if direction(&other.faces).dot(t).abs() > POOL_COS
@@ -607,14 +608,20 @@ mod tests {
         (clean, noisy)
     }
 
-    #[test]
-    fn at_noise_the_distance_is_read_across_the_points_own_face() {
+    /// The ridge at spacing 0.01 with 1.5δ of noise: clean samples, noisy ones, clean δ.
+    fn ridge_at_1_5_delta(seed: u64) -> (Vec<Vec3>, Vec<Vec3>, f32) {
         let h = 0.01;
         let d_clean = {
             let clean = ridge(h, 0.0);
             delta(&clean, &KdTree::new(&clean))
         };
-        let (clean, noisy) = noisy_ridge(h, 1.5 * d_clean, 3);
+        let (clean, noisy) = noisy_ridge(h, 1.5 * d_clean, seed);
+        (clean, noisy, d_clean)
+    }
+
+    #[test]
+    fn at_noise_the_distance_is_read_across_the_points_own_face() {
+        let (clean, noisy, d_clean) = ridge_at_1_5_delta(3);
         let (s, _) = refined(&noisy);
         let (mut sharp, mut found, mut far, mut false_pos) = (0, 0, 0, 0);
         for (q, v) in clean.iter().zip(&s) {
@@ -638,12 +645,7 @@ mod tests {
 
     #[test]
     fn at_noise_crease_points_pooled_along_the_edge_find_more_of_it() {
-        let h = 0.01;
-        let d_clean = {
-            let clean = ridge(h, 0.0);
-            delta(&clean, &KdTree::new(&clean))
-        };
-        let (clean, noisy) = noisy_ridge(h, 1.5 * d_clean, 5);
+        let (clean, noisy, d_clean) = ridge_at_1_5_delta(5);
         let tree = KdTree::new(&noisy);
         let nrm = normals::compute(&noisy, &tree, normals::DEFAULT_K, &Progress::hidden());
         let c = Cloud {
