@@ -1,10 +1,11 @@
 //! The sharpness field from geometry. Where the two faces of a point's neighbourhood (its
 //! sheets, refit on the positions of their samples) meet on a crease, the point's distance d
 //! to it across its own face gives s = max(0, 1 − d/4δ); where the neighbourhood is one face,
-//! s = 0; where two faces make no crease that fits (a fillet), the network's value stays. The
-//! network tells edges from fillets and noise, and the faces place the edge to a fraction of
-//! δ, where the network's own estimate of d spreads by about a δ (docs/results.md, "Crease
-//! distance" and stop 45).
+//! s = 0; where two faces make no crease that fits, a third plane between them (a chamfer's
+//! strip, on clean input) may, and the nearer of its two creases gives d; else (a fillet) the
+//! network's value stays. The network tells edges from fillets and noise, and the faces place
+//! the edge to a fraction of δ, where the network's own estimate of d spreads by about a δ
+//! (docs/results.md, "Crease distance", stops 45 and 46).
 
 use glam::Vec3;
 use rayon::prelude::*;
@@ -39,6 +40,27 @@ const WEDGE_TOLERANCE: f32 = 0.1;
 /// plane, in δ (a parallel face nearby, the other level of a step, is another face); the
 /// refit's band is never narrower.
 const FACE_BAND: f32 = 1.0;
+/// A chamfer strip's samples stand off both faces by more than this many σ of the faces'
+/// noise plus `STRIP_OFFSET`.
+const STRIP_SIGMAS: f32 = 2.5;
+/// The least offset of a chamfer strip's samples from both faces, in δ.
+const STRIP_OFFSET: f32 = 0.05;
+/// A chamfer strip's samples lie within this of the faces' crease line, in δ (a chamfer of
+/// setback r lies 0.7r from it, and reaches r).
+const STRIP_REACH: f32 = 8.0;
+/// Largest mean distance of the samples near a chamfer's creases to the nearest of its three
+/// planes beyond the faces' noise, in δ: a fillet's arc stands off the planes of a chamfer
+/// by about 0.08 of its radius there (val: 0.04 → 0.01 kept recall and cut FPR; 0 lost
+/// recall; docs/results.md, stop 46).
+const STRIP_TOLERANCE: f32 = 0.01;
+/// Chamfers are looked for where the faces' noise is under this, in δ: at more, a strip's
+/// samples stand off the two faces by no more than the noise does.
+const STRIP_NOISE: f32 = 0.3;
+/// The chamfer's noise is read from the faces' samples beyond this from their crease, in δ
+/// (a fillet's arc reaches 4δ from its virtual crease at the largest generated radius).
+const NOISE_CLEARANCE: f32 = 6.0;
+/// Alternations of the three planes' refit at a chamfer.
+const STRIP_ITERATIONS: usize = 2;
 /// Alternations of the faces' refit.
 const REFIT_ITERATIONS: usize = 3;
 /// Offsets beyond this, in δ, are other surfaces, not noise, when the faces' noise is measured.
@@ -301,6 +323,126 @@ impl Fit {
     }
 }
 
+/// The faces' noise σ: the mean distance of their samples more than `NOISE_CLEARANCE` from
+/// their crease line (through `x` along `t`) to their planes, over 0.8 (the mean |offset| of
+/// a normal distribution is 0.8σ). Nearer the line, a fillet's arc would count as noise.
+fn noise_of(c: &Cloud, nbrs: &[u32], faces: &[Face; 2], x: Vec3, t: Vec3) -> f32 {
+    let (mut sum, mut k) = (0.0f32, 0usize);
+    for &j in nbrs {
+        let (q, nq) = (c.positions[j as usize], c.normals[j as usize]);
+        let v = q - x;
+        if (v - t * v.dot(t)).length() < NOISE_CLEARANCE * c.delta {
+            continue;
+        }
+        for f in faces {
+            if on_face(q, nq, f.at, f.n, c.delta) {
+                sum += f.n.dot(q - f.at).abs();
+                k += 1;
+            }
+        }
+    }
+    sum / k.max(1) as f32 / 0.8
+}
+
+/// A chamfer: where the two faces' crease does not fit, the samples near it that stand off
+/// both faces may lie on a third plane between them (a strip 1–6δ wide, turned by more than
+/// 30° from each), which meets each face on a crease of its own. The three planes are refit
+/// on the samples nearest each; the crossing of the crease nearer `p`, or `None` when the
+/// samples near the two creases do not fit the planes to within the noise.
+fn chamfer(c: &Cloud, nbrs: &[u32], p: Vec3, first: [Face; 2]) -> Option<Crossing> {
+    let positions = c.positions;
+    let x0 = plane_crease(&first, p)?;
+    let t = direction(&first);
+    let sigma = noise_of(c, nbrs, &first, x0, t);
+    if sigma >= STRIP_NOISE * c.delta {
+        return None;
+    }
+    let reach = STRIP_REACH * c.delta;
+    let near_line = |q: Vec3| {
+        let v = q - x0;
+        (v - t * v.dot(t)).length() < reach
+    };
+    let min_off = STRIP_SIGMAS * sigma + STRIP_OFFSET * c.delta;
+    let off = |f: &Face, q: Vec3| f.n.dot(q - f.at).abs();
+    let seed = nbrs
+        .iter()
+        .map(|&j| (positions[j as usize], c.normals[j as usize]))
+        .filter(|&(q, _)| {
+            near_line(q) && off(&first[0], q) > min_off && off(&first[1], q) > min_off
+        })
+        .map(|(q, nq)| (q, nq, 1.0));
+    // The seed's own normals orient its plane (PCA planes are kept within 45° of the hint).
+    let mid = seed
+        .clone()
+        .fold(Vec3::ZERO, |s, (_, nq, _)| s + nq)
+        .normalize_or_zero();
+    let mut planes = [first[0], first[1], Face::fit(x0, mid, seed)?];
+    for _ in 0..STRIP_ITERATIONS {
+        let old = planes;
+        let nearest = |q: Vec3| {
+            (0..3)
+                .min_by(|&i, &k| off(&old[i], q).total_cmp(&off(&old[k], q)))
+                .unwrap_or(0)
+        };
+        for (which, plane) in planes.iter_mut().enumerate() {
+            let items = nbrs
+                .iter()
+                .map(|&j| positions[j as usize])
+                .filter(|&q| nearest(q) == which)
+                .filter(|&q| off(&old[which], q) < (BAND_SIGMAS * sigma).max(FACE_BAND * c.delta))
+                .map(|q| (q, Vec3::ZERO, 1.0));
+            *plane = Face::fit(p, plane.n, items)?;
+        }
+    }
+    // The middle plane turns from each outer one by part of the angle between those two.
+    let angle = |i: usize, k: usize| planes[i].n.dot(planes[k].n).clamp(-1.0, 1.0).acos();
+    let middle = (0..3)
+        .min_by(|&m, &o| {
+            let gap = |m: usize| {
+                let (i, k) = ((m + 1) % 3, (m + 2) % 3);
+                (angle(i, m) + angle(m, k) - angle(i, k)).abs()
+            };
+            gap(m).total_cmp(&gap(o))
+        })
+        .unwrap_or(2);
+    let strip = planes[middle];
+    let (a, b) = (planes[(middle + 1) % 3], planes[(middle + 2) % 3]);
+    let turns = |n: Vec3| (0.0..CREASE_COS).contains(&strip.n.dot(n));
+    if !turns(a.n) || !turns(b.n) {
+        return None;
+    }
+    let crossings = [[a, strip], [b, strip]]
+        .map(|faces| plane_crease(&faces, p).map(|x| Crossing { faces, x, sigma }));
+    let [Some(ca), Some(cb)] = crossings else {
+        return None;
+    };
+    // The samples near either crease, and those nearest the strip, lie on their planes: a
+    // fillet's arc bows off the strip's plane.
+    let (mut near, mut k_near, mut on_strip, mut k_strip) = (0.0f32, 0usize, 0.0f32, 0usize);
+    for &j in nbrs {
+        let q = positions[j as usize];
+        let offs = planes.map(|f| off(&f, q));
+        let least = offs.iter().copied().fold(f32::INFINITY, f32::min);
+        if q.distance(ca.x).min(q.distance(cb.x)) < WEDGE_RADIUS * c.delta {
+            near += least;
+            k_near += 1;
+        }
+        if offs[middle] == least && near_line(q) {
+            on_strip += least;
+            k_strip += 1;
+        }
+    }
+    let allowed = 0.8 * sigma + STRIP_TOLERANCE * c.delta;
+    if k_near < MIN_FACE_POINTS
+        || near / k_near as f32 > allowed
+        || on_strip / k_strip.max(1) as f32 > allowed
+    {
+        return None;
+    }
+    let (da, db) = (ca.along_face(p), cb.along_face(p));
+    Some(if da <= db { ca } else { cb })
+}
+
 /// What the faces of a point's neighbourhood say about it.
 enum Reading {
     /// Two faces meet on a crease that fits the samples.
@@ -314,7 +456,8 @@ enum Reading {
 
 /// The crease of point `i`'s two faces and its distance to it (input units). With `wedge`, a
 /// crease whose samples do not fit a wedge is undecided; with `split`, one mode of normals that
-/// blends two faces of a shallow edge is split into them (`SheetScratch::split_blend`).
+/// blends two faces of a shallow edge is split into them (`SheetScratch::split_blend`), and
+/// two faces whose crease does not fit are tried as the outer faces of a [`chamfer`].
 fn read(c: &Cloud, i: usize, wedge: bool, split: bool, s: &mut SheetScratch) -> Reading {
     let p = c.positions[i];
     s.split_blend = split;
@@ -326,8 +469,16 @@ fn read(c: &Cloud, i: usize, wedge: bool, split: bool, s: &mut SheetScratch) -> 
         let (a, b) = edge_points::crease_of(s, p, c.delta, CREASE_COS)?.sheets();
         let nbrs = s.neighbours();
         let first = [face(c, nbrs, p, &a)?, face(c, nbrs, p, &b)?];
-        let fit = refit(c, nbrs, p, first)?;
-        (!wedge || fit.wedge_fits(c, nbrs)).then(|| fit.crossing())
+        if let Some(fit) = refit(c, nbrs, p, first) {
+            if !wedge || fit.wedge_fits(c, nbrs) {
+                return Some(fit.crossing());
+            }
+        }
+        if split {
+            chamfer(c, nbrs, p, first)
+        } else {
+            None
+        }
     })();
     line.map_or(Reading::Undecided, Reading::Crease)
 }
@@ -375,7 +526,8 @@ pub fn creases_at(
 /// distance to it across its own face and δ the tangential one
 /// ([`spatial::tangential_delta`]: noise along the normals does not change the surface's
 /// sampling); 0 where the neighbourhood is one face (its normals one mode, a blend of two
-/// split first); the network's value where two faces make no crease that fits. Where the faces
+/// split first); the nearer crease of a chamfer where two faces make no crease that fits
+/// but a strip between them does; else the network's value. Where the faces
 /// show noise, the crease point is pooled along the edge ([`pooled`]).
 pub fn refine(c: &Cloud, field: &[f32], gate: f32, progress: &Progress) -> Vec<f32> {
     let four_delta = 4.0 * spatial::tangential_delta(c.positions, c.normals, c.tree);
@@ -473,6 +625,32 @@ mod tests {
                     Vec3::new(-fillet + fillet * a.sin(), y, -fillet + fillet * a.cos())
                 };
                 p.push(q);
+            }
+        }
+        p
+    }
+
+    /// Samples of the 90° ridge of [`ridge`] with a chamfer of setback `r` in place of the
+    /// edge (a 45° strip between (−r, 0) and (0, −r) in x, z), on a jittered grid of spacing
+    /// h, each with its distance to the nearer of the chamfer's two edges.
+    fn chamfered(h: f32, r: f32) -> Vec<(Vec3, f32)> {
+        let jitter = |i: i32, j: i32| ((i * 7919 + j * 104_729) % 1000) as f32 / 1000.0 - 0.5;
+        let (n, w) = ((1.0 / h) as i32, r * std::f32::consts::SQRT_2);
+        let mut p = Vec::new();
+        for j in -n..=n {
+            for i in 0..2 * n {
+                // Arc length t along the profile; the strip is |t| < w/2.
+                let t = -1.0 + (i as f32 + 0.5 + 0.3 * jitter(i, j)) * h;
+                let y = (j as f32 + 0.3 * jitter(j, i)) * h;
+                let q = if t < -w / 2.0 {
+                    Vec3::new(t + w / 2.0 - r, y, 0.0)
+                } else if t > w / 2.0 {
+                    Vec3::new(0.0, y, -r - (t - w / 2.0))
+                } else {
+                    let s = (t + w / 2.0) / std::f32::consts::SQRT_2;
+                    Vec3::new(-r + s, y, -s)
+                };
+                p.push((q, (t.abs() - w / 2.0).abs()));
             }
         }
         p
@@ -675,5 +853,33 @@ mod tests {
         };
         let (a, b) = (recall(&own), recall(&pooled));
         assert!(b > a + 0.02, "recall within 1δ: own crease {a}, pooled {b}");
+    }
+
+    /// Stop 46: at a chamfer 2–3δ wide, the two faces' crease lies off the surface, in the
+    /// strip, and failed the wedge test; the network, undecided there, gave 0.5–0.7. On the
+    /// generated val parts the 45° edges (chamfers) held half the missed sharp points.
+    #[test]
+    fn regression_both_edges_of_a_chamfer_are_found() {
+        let h = 0.01;
+        for r in [2.0f32, 3.0] {
+            let pts = chamfered(h, r * h);
+            let pos: Vec<Vec3> = pts.iter().map(|p| p.0).collect();
+            let (f, d) = refined(&pos);
+            // Away from the patch's borders, which the chamfer model does not cover.
+            let (mut hit, mut sharp) = (0usize, 0usize);
+            for (i, &(q, e)) in pts.iter().enumerate() {
+                if q.y.abs() < 0.5 && e < 0.75 * d {
+                    sharp += 1;
+                    hit += (f[i] >= 0.75) as usize;
+                }
+            }
+            // Measured 0.884 and 0.550; before, 0.000 at 2δ.
+            let recall = hit as f32 / sharp as f32;
+            let least = if r < 2.5 { 0.75 } else { 0.4 };
+            assert!(
+                recall > least,
+                "chamfer of {r}δ: recall {recall} (≤ {least})"
+            );
+        }
     }
 }
