@@ -11,45 +11,14 @@ DIR holds the generated parts (NAME.obj, NAME.curves.ply); DUMP the clouds `--du
 largest angle between the mesh's face normals within 0.7 δ of the nearest curve vertex (600,000
 area samples per mesh, seed 0). Counts are pooled over all sharp points of all parts, so the
 overall recall weights parts by their sharp points (`eval-sharpness` averages parts).
-Needs numpy and scipy.
+Needs numpy, scipy and plyfile.
 """
 import os
 import sys
 
 import numpy as np
+from plyfile import PlyData
 from scipy.spatial import cKDTree
-
-TYPES = dict(float="<f4", float32="<f4", double="<f8", uchar="u1", uint8="u1", int="<i4",
-             int32="<i4", uint="<u4", uint32="<u4", short="<i2", ushort="<u2", char="i1")
-
-
-def read_ply(path):
-    """The fixed-size elements of a binary little-endian PLY, up to the first list element."""
-    with open(path, "rb") as f:
-        elems, cur, fmt = [], None, None
-        while True:
-            line = f.readline().decode().strip()
-            if line.startswith("format"):
-                fmt = line.split()[1]
-            elif line.startswith("element"):
-                _, name, n = line.split()
-                cur = [name, int(n), []]
-                elems.append(cur)
-            elif line.startswith("property"):
-                t = line.split()
-                cur[2].append((t[-1], "list" if t[1] == "list" else t[1]))
-            elif line == "end_header":
-                break
-        if fmt != "binary_little_endian":
-            sys.exit(f"{path}: {fmt} PLY; this reads binary_little_endian only")
-        out = {}
-        for name, n, props in elems:
-            if any(p[1] == "list" for p in props):
-                break
-            dt = np.dtype([(p[0], TYPES[p[1]]) for p in props])
-            out[name] = np.frombuffer(f.read(dt.itemsize * n), dtype=dt, count=n)
-        return out
-
 
 def read_obj(path):
     v, t = [], []
@@ -62,8 +31,8 @@ def read_obj(path):
 
 
 def part_rows(parts_dir, dump, noise, name, rng):
-    d = read_ply(f"{dump}/{name}.n{noise}.ply")["vertex"]
-    field = [k for k in d.dtype.names if k.startswith("s_")][0]
+    d = PlyData.read(f"{dump}/{name}.n{noise}.ply")["vertex"]
+    field = [k.name for k in d.properties if k.name.startswith("s_")][0]
     pos = np.stack([d[c] for c in "xyz"], 1).astype(np.float64)
     gt, s = d["sharpness_gt"], d[field]
     v, t = read_obj(f"{parts_dir}/{name}.obj")
@@ -77,7 +46,7 @@ def part_rows(parts_dir, dump, noise, name, rng):
     flip = u + w > 1
     u[flip], w[flip] = 1 - u[flip], 1 - w[flip]
     samples = a[fi] + u[:, None] * (b[fi] - a[fi]) + w[:, None] * (c[fi] - a[fi])
-    curves = read_ply(f"{parts_dir}/{name}.curves.ply")
+    curves = PlyData.read(f"{parts_dir}/{name}.curves.ply")
     cv = np.stack([curves["vertex"][c] for c in "xyz"], 1)
     e = np.stack([curves["edge"]["vertex1"], curves["edge"]["vertex2"]], 1)
     ends = cv[np.bincount(e.ravel(), minlength=len(cv)) != 2]
