@@ -154,6 +154,12 @@ fn direction(faces: &[Face; 2]) -> Vec3 {
     faces[0].n.cross(faces[1].n).normalize_or_zero()
 }
 
+/// Distance from `q` to the line through `at` along the unit vector `along`.
+fn line_distance(q: Vec3, at: Vec3, along: Vec3) -> f32 {
+    let v = q - at;
+    (v - along * v.dot(along)).length()
+}
+
 /// The point nearest `p` where the two faces' planes meet.
 fn plane_crease(faces: &[Face; 2], p: Vec3) -> Option<Vec3> {
     let [a, b] = faces;
@@ -330,8 +336,7 @@ fn noise_of(c: &Cloud, nbrs: &[u32], faces: &[Face; 2], x: Vec3, t: Vec3) -> f32
     let (mut sum, mut k) = (0.0f32, 0usize);
     for &j in nbrs {
         let (q, nq) = (c.positions[j as usize], c.normals[j as usize]);
-        let v = q - x;
-        if (v - t * v.dot(t)).length() < NOISE_CLEARANCE * c.delta {
+        if line_distance(q, x, t) < NOISE_CLEARANCE * c.delta {
             continue;
         }
         for f in faces {
@@ -358,10 +363,7 @@ fn chamfer(c: &Cloud, nbrs: &[u32], p: Vec3, first: [Face; 2]) -> Option<Crossin
         return None;
     }
     let reach = STRIP_REACH * c.delta;
-    let near_line = |q: Vec3| {
-        let v = q - x0;
-        (v - t * v.dot(t)).length() < reach
-    };
+    let near_line = |q: Vec3| line_distance(q, x0, t) < reach;
     let min_off = STRIP_SIGMAS * sigma + STRIP_OFFSET * c.delta;
     let off = |f: &Face, q: Vec3| f.n.dot(q - f.at).abs();
     let seed = nbrs
@@ -497,8 +499,7 @@ pub struct CreaseLine {
 impl CreaseLine {
     /// Distance from `q` to the crease line, in input units.
     pub fn line_distance(&self, q: Vec3) -> f32 {
-        let v = q - self.at;
-        (v - self.along * v.dot(self.along)).length()
+        line_distance(q, self.at, self.along)
     }
 }
 
