@@ -63,6 +63,12 @@ const NOISE_CLEARANCE: f32 = 6.0;
 const STRIP_ITERATIONS: usize = 2;
 /// Alternations of the faces' refit.
 const REFIT_ITERATIONS: usize = 3;
+/// Where the faces' noise is at least this, in δ, they are refit on every sample weighted by
+/// how likely each face makes it ([`soft_members`]; val at 1.5δ: recall 0.482 → 0.518; clean
+/// it raised the SSE ratio, 0.279 → 0.325; docs/results.md, stop 47).
+const SOFT_NOISE: f32 = 0.3;
+/// Alternations of the weighted refit.
+const SOFT_ITERATIONS: usize = 2;
 /// Offsets beyond this, in δ, are other surfaces, not noise, when the faces' noise is measured.
 const NOISE_CAP: f32 = 4.0;
 /// The refit's band, in standard deviations of the faces' noise.
@@ -187,6 +193,45 @@ fn members<'a>(
         .map(|q| (q, Vec3::ZERO, 1.0))
 }
 
+/// The samples (of `nbrs`) of face `which`, each weighted by the chance that it lies on it
+/// rather than on the other face under noise `sigma`: a face can make a sample that lies
+/// within the band (`BAND_SIGMAS`·σ, at least `FACE_BAND`·δ) of its plane and whose foot on
+/// the plane lies on the face's side of the crease `x`, with a likelihood of a normal
+/// offset. Near a crease the other face's samples reach the face's plane only from the
+/// side of the crease that is not the face's, so the weights keep them apart.
+fn soft_members<'a>(
+    positions: &'a [Vec3],
+    nbrs: &'a [u32],
+    faces: [Face; 2],
+    x: Vec3,
+    sigma: f32,
+    delta: f32,
+    which: usize,
+) -> impl Iterator<Item = (Vec3, Vec3, f32)> + Clone + 'a {
+    let t = direction(&faces);
+    let band = (BAND_SIGMAS * sigma).max(FACE_BAND * delta);
+    let two_var = 2.0 * sigma * sigma;
+    let likelihood = move |(across, off): (f32, f32)| {
+        if across >= 0.0 && off < band {
+            (-(off * off) / two_var).exp()
+        } else {
+            0.0
+        }
+    };
+    nbrs.iter()
+        .map(move |&j| positions[j as usize])
+        .map(move |q| {
+            let l = faces.map(|f| likelihood(f.coords(q, x, t)));
+            let total = l[0] + l[1];
+            (
+                q,
+                Vec3::ZERO,
+                if total > 0.0 { l[which] / total } else { 0.0 },
+            )
+        })
+        .filter(|item| item.2 > 1e-3)
+}
+
 /// A point's two faces, their crease point and their noise: what its distance is read from.
 #[derive(Clone, Copy)]
 struct Crossing {
@@ -247,10 +292,11 @@ struct Fit {
 
 /// The faces refit by alternation from the `first` ones: every neighbour joins the face it is
 /// nearer to ([`members`], band `BAND_SIGMAS` times the noise the faces show, at least
-/// `FACE_BAND`·δ) and each face becomes the PCA plane of its samples; then each becomes the
-/// quadric of its samples, and the crease the nearest point where the two meet. Noise blurs
-/// the normals that chose the first faces; the positions do not depend on them. `None` when
-/// the faces stop making a crease.
+/// `FACE_BAND`·δ) and each face becomes the PCA plane of its samples; at noise, two more
+/// rounds weigh every sample by how likely each face makes it ([`soft_members`]); then each
+/// face becomes the quadric of its samples, and the crease the nearest point where the two
+/// meet. Noise blurs the normals that chose the first faces; the positions do not depend on
+/// them. `None` when the faces stop making a crease.
 fn refit(c: &Cloud, nbrs: &[u32], p: Vec3, mut faces: [Face; 2]) -> Option<Fit> {
     let positions = c.positions;
     let mut x = plane_crease(&faces, p)?;
@@ -274,10 +320,33 @@ fn refit(c: &Cloud, nbrs: &[u32], p: Vec3, mut faces: [Face; 2]) -> Option<Fit> 
         }
         x = plane_crease(&faces, p)?;
     }
+    // At noise the band leaves out the samples within 2.5σ of the crease, and the planes
+    // reach the crease from far away: weigh every sample by how likely each face makes it.
+    let soft = sigma >= SOFT_NOISE * c.delta;
+    if soft {
+        for _ in 0..SOFT_ITERATIONS {
+            let old = faces;
+            for (which, face) in faces.iter_mut().enumerate() {
+                let items = soft_members(positions, nbrs, old, x, sigma, c.delta, which);
+                *face = Face::fit(p, face.n, items)?;
+            }
+            x = plane_crease(&faces, p)?;
+        }
+    }
     // Curved faces (a hole's wall, a revolved part) stand off their planes near the crease.
     let jet = |which: usize| {
-        let items = members(positions, nbrs, faces, x, band, which);
-        jet::fit_jet(faces[which].at, faces[which].n, items, JET_F)
+        let (at, n) = (faces[which].at, faces[which].n);
+        if soft {
+            let items = soft_members(positions, nbrs, faces, x, sigma, c.delta, which);
+            jet::fit_jet(at, n, items, JET_F)
+        } else {
+            jet::fit_jet(
+                at,
+                n,
+                members(positions, nbrs, faces, x, band, which),
+                JET_F,
+            )
+        }
     };
     let jets = [jet(0)?, jet(1)?];
     x = sheets::jet_crease(&jets[0], &jets[1], x, CREASE_COS)?;
@@ -854,6 +923,44 @@ mod tests {
         };
         let (a, b) = (recall(&own), recall(&pooled));
         assert!(b > a + 0.02, "recall within 1δ: own crease {a}, pooled {b}");
+    }
+
+    /// Stop 47: at noise the refit's band (2.5σ) left out every sample within 3.75δ of the
+    /// crease, so the two planes reached it from 4–12δ away, and their tilt placed it far
+    /// off; weighted, the samples near the crease take part.
+    #[test]
+    fn at_noise_the_faces_weigh_the_samples_near_the_crease_and_place_it_nearer() {
+        let (mut sum, mut n) = (0.0f32, 0usize);
+        for seed in [5, 6] {
+            let (clean, noisy, d_clean) = ridge_at_1_5_delta(seed);
+            let tree = KdTree::new(&noisy);
+            let nrm = normals::compute(&noisy, &tree, normals::DEFAULT_K, &Progress::hidden());
+            let c = Cloud {
+                positions: &noisy,
+                normals: &nrm,
+                tree: &tree,
+                delta: delta(&noisy, &tree),
+            };
+            let near: Vec<u32> = (0..clean.len() as u32)
+                .filter(|&i| {
+                    let q = clean[i as usize];
+                    q.y.abs() < 0.6 && q.x.hypot(q.z) < d_clean
+                })
+                .collect();
+            for (line, &i) in creases_at(&c, &near, true, &Progress::hidden())
+                .iter()
+                .zip(&near)
+            {
+                let Some(line) = line else { continue };
+                // The crease point in the point's cross-section, against the edge x = z = 0.
+                let at = line.at - line.along * ((line.at.y - noisy[i as usize].y) / line.along.y);
+                sum += (at.x * at.x + at.z * at.z) / (d_clean * d_clean);
+                n += 1;
+            }
+        }
+        let rms = (sum / n as f32).sqrt();
+        assert!(n > 400, "{n} points took a crease");
+        assert!(rms < 0.45, "crease point {rms}δ (RMS) off the edge");
     }
 
     /// Stop 46: at a chamfer 2–3δ wide, the two faces' crease lies off the surface, in the
