@@ -64,8 +64,8 @@ const STRIP_ITERATIONS: usize = 2;
 /// Alternations of the faces' refit.
 const REFIT_ITERATIONS: usize = 3;
 /// Where the faces' noise is at least this, in δ, they are refit on every sample weighted by
-/// how likely each face makes it ([`soft_members`]; val at 1.5δ: recall 0.482 → 0.520;
-/// everywhere, clean, it raised the SSE ratio, 0.279 → 0.325; docs/results.md, stop 47).
+/// how likely each face makes it ([`soft_members`]; val at 1.5δ: recall 0.482 → 0.518; clean
+/// it raised the SSE ratio, 0.279 → 0.325; docs/results.md, stop 47).
 const SOFT_NOISE: f32 = 0.3;
 /// Alternations of the weighted refit.
 const SOFT_ITERATIONS: usize = 2;
@@ -292,9 +292,8 @@ struct Fit {
 
 /// The faces refit by alternation from the `first` ones: every neighbour joins the face it is
 /// nearer to ([`members`], band `BAND_SIGMAS` times the noise the faces show, at least
-/// `FACE_BAND`·δ) and each face becomes the PCA plane of its samples; at noise, two rounds
-/// in place of the last weigh every sample by how likely each face makes it
-/// ([`soft_members`]); then each
+/// `FACE_BAND`·δ) and each face becomes the PCA plane of its samples; at noise, two more
+/// rounds weigh every sample by how likely each face makes it ([`soft_members`]); then each
 /// face becomes the quadric of its samples, and the crease the nearest point where the two
 /// meet. Noise blurs the normals that chose the first faces; the positions do not depend on
 /// them. `None` when the faces stop making a crease.
@@ -302,11 +301,7 @@ fn refit(c: &Cloud, nbrs: &[u32], p: Vec3, mut faces: [Face; 2]) -> Option<Fit> 
     let positions = c.positions;
     let mut x = plane_crease(&faces, p)?;
     let (mut sigma, mut band) = (0.0, 0.0);
-    for round in 0..REFIT_ITERATIONS {
-        // At noise the weighted rounds below take over the last hard one.
-        if round + 1 == REFIT_ITERATIONS && round > 0 && sigma >= SOFT_NOISE * c.delta {
-            break;
-        }
+    for _ in 0..REFIT_ITERATIONS {
         let t = direction(&faces);
         let (mut sum, mut k) = (0.0f32, 0usize);
         for &j in nbrs {
