@@ -64,8 +64,8 @@ const STRIP_ITERATIONS: usize = 2;
 /// Alternations of the faces' refit.
 const REFIT_ITERATIONS: usize = 3;
 /// Where the faces' noise is at least this, in δ, they are refit on every sample weighted by
-/// how likely each face makes it ([`soft_members`]; val at 1.5δ: recall 0.482 → 0.518; clean
-/// it raised the SSE ratio, 0.279 → 0.325; docs/results.md, stop 47).
+/// how likely each face makes it ([`soft_members`]; val at 1.5δ: recall 0.482 → 0.518; run on
+/// clean input too, it raised the clean SSE ratio, 0.279 → 0.325; docs/results.md, stop 47).
 const SOFT_NOISE: f32 = 0.3;
 /// Alternations of the weighted refit.
 const SOFT_ITERATIONS: usize = 2;
